@@ -1,0 +1,1 @@
+"""Crop layouts shipped with fourws (one TOML file per layout)."""

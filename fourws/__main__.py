@@ -1,0 +1,5 @@
+import sys
+
+from fourws.cli import main
+
+sys.exit(main())

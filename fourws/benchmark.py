@@ -1,0 +1,97 @@
+"""Run the benchmark suites in ``benchmarks/`` and print a table (also ``python benchmarks/run.py``).
+
+Each suite is a module ``benchmarks/bench_*.py`` with ``run(quick: bool) -> list[dict]``; a row is
+``{"name", "value", "unit", "target"}`` where ``target`` is a human-readable goal such as ">= 1e7".
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["add_arguments", "run", "run_suites", "timeit_per_call"]
+
+
+def timeit_per_call(fn, *, min_time: float = 0.5, repeat: int = 3) -> float:
+    """Best-of-``repeat`` wall time of one call of ``fn()``, s; each repeat runs for ``min_time`` s."""
+    fn()  # warm caches and lazy imports
+    best = float("inf")
+    for _ in range(repeat):
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            elapsed = time.perf_counter() - t0
+            if elapsed >= min_time:
+                break
+        best = min(best, elapsed / n)
+    return best
+
+
+def _suite_dir() -> Path:
+    env = os.environ.get("FOURWS_BENCHMARKS")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def run_suites(names: list[str] | None = None, quick: bool = False) -> list[dict]:
+    """Import and run each ``bench_*.py`` suite; returns all rows with a ``suite`` key."""
+    directory = _suite_dir()
+    if not directory.is_dir():
+        raise FileNotFoundError(
+            f"benchmark suites not found in {directory}; run from a source checkout or set FOURWS_BENCHMARKS"
+        )
+    rows: list[dict] = []
+    for path in sorted(directory.glob("bench_*.py")):
+        suite = path.stem.removeprefix("bench_")
+        if names and suite not in names:
+            continue
+        spec = importlib.util.spec_from_file_location(f"fourws_bench_{suite}", path)
+        module = importlib.util.module_from_spec(spec)
+        assert spec.loader is not None
+        spec.loader.exec_module(module)
+        for row in module.run(quick=quick):
+            rows.append({"suite": suite, **row})
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """A plain-text table of benchmark rows."""
+    header = ("suite", "benchmark", "value", "unit", "target")
+    body = [(r["suite"], r["name"], f"{r['value']:.4g}", r["unit"], str(r.get("target", ""))) for r in rows]
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *body)]
+    lines = ["  ".join(str(x).ljust(w) for x, w in zip(line, widths)) for line in (header, *body)]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("suites", nargs="*", help="suites to run (default: all), e.g. kinematics envs")
+    parser.add_argument("--quick", action="store_true", help="shorter timings, for smoke tests")
+    parser.add_argument("--json", default="benchmarks/results/latest.json", help="where to write the JSON results")
+
+
+def run(args: argparse.Namespace) -> int:
+    rows = run_suites(args.suites or None, quick=args.quick)
+    print(format_table(rows))
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "quick": args.quick,
+    }
+    out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    print(f"\nwrote {out}")
+    return 0

@@ -1,0 +1,51 @@
+"""The ``fourws`` command line.
+
+Each subcommand lives in the module that owns the work and is imported only when it
+runs, so ``fourws --help`` stays fast and never loads torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+import fourws
+
+# name -> (module, help). The module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+_COMMANDS: dict[str, tuple[str, str]] = {
+    "bench": ("fourws.benchmark", "run the performance benchmarks and print a table"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand."""
+    import importlib
+
+    parser = argparse.ArgumentParser(
+        prog="fourws",
+        description="Crop-row navigation for four-wheel-independent-steering robots.",
+    )
+    parser.add_argument("--version", action="version", version=f"fourws {fourws.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in _COMMANDS.items():
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip().splitlines()[0])
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fourws`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    run: Callable[[argparse.Namespace], int] | None = getattr(args, "_run", None)
+    if run is None:
+        parser.print_help()
+        return 0
+    return int(run(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
