@@ -5,3 +5,7 @@ matplotlib.pyplot. Environments are registered with Gymnasium on import.
 """
 
 __version__ = "0.1.0"
+
+from fourws.envs import register_envs as _register_envs
+
+_register_envs()

@@ -14,6 +14,7 @@ import fourws
 
 # name -> (module, help). The module provides ``add_arguments(parser)`` and ``run(args) -> int``.
 _COMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("fourws.training", "train a policy with stable-baselines3 (needs the rl extra)"),
     "bench": ("fourws.benchmark", "run the performance benchmarks and print a table"),
 }
 

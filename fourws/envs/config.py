@@ -1,0 +1,224 @@
+"""Configuration of the fourws environments: one frozen dataclass per environment.
+
+Every option is a keyword of ``gymnasium.make("fourws/CropRowNav-v0", **kwargs)``; the
+units and the mapping from the paper's action table to physical units are in
+docs/environments.md.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from fourws.robot import RobotConfig
+
+__all__ = ["CAMERA_MODES", "NavConfig", "RewardWeights", "RowTrackingConfig", "make_config"]
+
+CAMERA_MODES = ("geometric", "image")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Multipliers of the paper's reward terms (1 reproduces the paper) and extras.
+
+    ``damage`` is fourws's own crop-damage penalty per newly damaged plant; the paper
+    has none, so it defaults to 0.
+    """
+
+    dist: float = 1.0
+    ctrl: float = 1.0
+    cam: float = 1.0
+    wp: float = 1.0
+    goal: float = 1.0
+    time: float = 1.0
+    damage: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"RewardWeights.{f.name} must be a finite number, got {v!r}")
+
+
+def _check_positive(obj: Any, *names: str) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ValueError(f"{type(obj).__name__}.{name} must be a finite positive number, got {v!r}")
+
+
+def _check_common(cfg: NavConfig | RowTrackingConfig) -> None:
+    if not isinstance(cfg.layout, (str, os.PathLike)):
+        raise ValueError(f"{type(cfg).__name__}.layout must be a layout name or a path, got {cfg.layout!r}")
+    if cfg.camera_mode not in CAMERA_MODES:
+        raise ValueError(f"{type(cfg).__name__}.camera_mode must be one of {CAMERA_MODES}, got {cfg.camera_mode!r}")
+    if not isinstance(cfg.robot, RobotConfig):
+        raise ValueError(f"{type(cfg).__name__}.robot must be a fourws.robot.RobotConfig")
+    if not isinstance(cfg.max_steps, int) or isinstance(cfg.max_steps, bool) or cfg.max_steps < 1:
+        raise ValueError(f"{type(cfg).__name__}.max_steps must be a positive int, got {cfg.max_steps!r}")
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    """Options of ``fourws/CropRowNav-v0`` (the paper's multi-row navigation).
+
+    Attributes:
+        layout: shipped layout name (``fourws.field.list_layouts()``) or a TOML path.
+        camera_mode: ``"geometric"`` (track error from the true row geometry) or
+            ``"image"`` (render both camera images and run the Hough detector).
+        dt: control period, s.
+        speed_scale: paper speed units to m/s. The paper's symmetric-4WS speed is
+            3.0; with 0.1 the robot drives at 0.3 m/s, so a 5 m route takes about
+            17 s (the paper's mean: 4.93 m in 17.3 s) and 80-90 steps of 0.2 s.
+        v_x: the paper's symmetric-4WS forward speed magnitude, paper units.
+        omega_symmetric: yaw rate at action +-1 in symmetric 4WS, rad/s (paper: 1).
+        omega_other: command at action +-1 in zero turn (yaw rate, rad/s) and in
+            lateral movement (wheel angular velocity, rad/s); the paper's x3 scaling.
+        zero_turn_threshold: heading error from the row direction above which the
+            steering rule picks zero turn, rad.
+        max_steps: truncation after this many steps (paper: 500).
+        goal_tolerance: goal reached within this Euclidean distance, m (paper: 0.3).
+        waypoint_tolerance: a waypoint is reached within this Manhattan distance, m (0.3).
+        max_waypoint_distance: the episode fails once the Manhattan distance to the
+            current waypoint reaches this, m (paper: 1.5).
+        waypoint_spacing: spacing of planned waypoints along a leg, m.
+        goal_reward: +reward at the goal and -reward on failure or truncation (100).
+        waypoint_reward: shared by the route's waypoints, each gets this / n_wp (100).
+        cam_error_threshold: track error (px) at or below which r_cam = +1 (40).
+        action_history: how many previous actions the observation records.
+        spawn_heading_noise: the spawn heading is the row direction (forwards or
+            backwards at random) plus a uniform offset within +-this, rad.
+        field_pool: 0 samples a new field every episode (the paper's randomisation);
+            k > 0 samples k fields once (from ``pool_seed``) and draws each episode's
+            field from them, which makes resets much cheaper for fast training.
+        pool_seed: seed of the field pool.
+        robot: robot geometry, actuators and cameras.
+        reward: weights of the reward terms.
+        px_per_m: resolution of the top-down field image in image mode, px/m.
+        photometric: randomise brightness and noise of camera images (image mode).
+    """
+
+    layout: str | os.PathLike = "potato"
+    camera_mode: str = "geometric"
+    dt: float = 0.2
+    speed_scale: float = 0.1
+    v_x: float = 3.0
+    omega_symmetric: float = 1.0
+    omega_other: float = 3.0
+    zero_turn_threshold: float = 0.35
+    max_steps: int = 500
+    goal_tolerance: float = 0.3
+    waypoint_tolerance: float = 0.3
+    max_waypoint_distance: float = 1.5
+    waypoint_spacing: float = 0.5
+    goal_reward: float = 100.0
+    waypoint_reward: float = 100.0
+    cam_error_threshold: float = 40.0
+    action_history: int = 3
+    spawn_heading_noise: float = 0.25
+    field_pool: int = 0
+    pool_seed: int = 0
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    px_per_m: float = 100.0
+    photometric: bool = False
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        _check_positive(
+            self, "dt", "speed_scale", "v_x", "omega_symmetric", "omega_other", "zero_turn_threshold",
+            "goal_tolerance", "waypoint_tolerance", "max_waypoint_distance", "waypoint_spacing",
+            "goal_reward", "waypoint_reward", "cam_error_threshold", "px_per_m",
+        )
+        if self.waypoint_tolerance >= self.max_waypoint_distance:
+            raise ValueError("NavConfig.waypoint_tolerance must be smaller than max_waypoint_distance")
+        for name in ("action_history", "field_pool", "pool_seed"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"NavConfig.{name} must be a non-negative int, got {v!r}")
+        if not 0 <= self.spawn_heading_noise <= math.pi:
+            raise ValueError(f"NavConfig.spawn_heading_noise must be in [0, pi], got {self.spawn_heading_noise!r}")
+        if not isinstance(self.reward, RewardWeights):
+            raise ValueError("NavConfig.reward must be a RewardWeights")
+
+    @property
+    def forward_speed(self) -> float:
+        """Symmetric-4WS forward speed, m/s."""
+        return self.v_x * self.speed_scale
+
+
+@dataclass(frozen=True)
+class RowTrackingConfig:
+    """Options of ``fourws/RowTracking-v0`` (the paper's single curved row experiment).
+
+    Attributes:
+        layout: a single-row layout (default ``curved_row``).
+        camera_mode: ``"geometric"`` or ``"image"``; only the front camera is used.
+        dt: control period, s.
+        forward_speed: constant symmetric-4WS speed, m/s (9 m in about 28 s as in the paper).
+        omega_max: yaw rate at action +-1, rad/s.
+        start_distance: the robot starts this far before the goal, m (paper: 9).
+        goal_tolerance: goal reached within this distance, m.
+        max_steps: truncation, steps.
+        cam_error_threshold: reward +1 when the track error is below this, px (paper: 40).
+        goal_reward: reward at the goal (paper: +10).
+        max_row_distance: the episode fails when the robot centre is farther than this
+            from the row, m (the row is lost for good).
+        spawn_offset: the start is offset laterally within +-this from the row, m, and
+            the heading within +-``spawn_heading_noise`` rad.
+        spawn_heading_noise: see above, rad.
+        robot: robot geometry, actuators and cameras.
+        px_per_m: top-down image resolution in image mode, px/m.
+        photometric: randomise camera images (image mode).
+    """
+
+    layout: str | os.PathLike = "curved_row"
+    camera_mode: str = "geometric"
+    dt: float = 0.2
+    forward_speed: float = 0.32
+    omega_max: float = 1.0
+    start_distance: float = 9.0
+    goal_tolerance: float = 0.3
+    max_steps: int = 400
+    cam_error_threshold: float = 40.0
+    goal_reward: float = 10.0
+    max_row_distance: float = 0.6
+    spawn_offset: float = 0.05
+    spawn_heading_noise: float = 0.1
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    px_per_m: float = 100.0
+    photometric: bool = False
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        _check_positive(
+            self, "dt", "forward_speed", "omega_max", "start_distance", "goal_tolerance",
+            "cam_error_threshold", "goal_reward", "max_row_distance", "px_per_m",
+        )
+        for name in ("spawn_offset", "spawn_heading_noise"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"RowTrackingConfig.{name} must be a finite non-negative number, got {v!r}")
+
+
+def make_config(cls: type, config: Any = None, **kwargs: Any) -> Any:
+    """Build a config of type ``cls`` from an instance and/or keyword overrides.
+
+    Unknown keywords raise a ValueError that lists the valid ones, so a typo in
+    ``gymnasium.make(..., **kwargs)`` is not silently ignored. ``reward`` may be a dict.
+    """
+    import dataclasses
+
+    valid = {f.name for f in fields(cls)}
+    unknown = sorted(set(kwargs) - valid)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} option(s) {unknown}; valid options: {sorted(valid)}")
+    if "reward" in kwargs and isinstance(kwargs["reward"], dict):
+        kwargs["reward"] = RewardWeights(**kwargs["reward"])
+    if config is None:
+        return cls(**kwargs)
+    if not isinstance(config, cls):
+        raise ValueError(f"config must be a {cls.__name__}, got {type(config).__name__}")
+    return dataclasses.replace(config, **kwargs)

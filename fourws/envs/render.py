@@ -1,0 +1,115 @@
+"""Fast top-down rendering of an environment with OpenCV (``render_mode="rgb_array"``).
+
+The static part (soil, plants, crop sections) is drawn once per field; each frame
+copies it and draws the path, waypoints, goal, the robot body and its wheels at their
+actual steering angles, and the camera images as insets.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from fourws.field import Field
+from fourws.kinematics import RobotGeometry
+
+__all__ = ["TopDownRenderer"]
+
+_SOIL = (120, 92, 64)
+_PLANT = (40, 150, 40)
+_SECTION = (150, 120, 90)
+_PATH = (40, 90, 230)
+_WAYPOINT = (250, 210, 40)
+_GOAL = (220, 30, 30)
+_BODY = (230, 230, 230)
+_WHEEL = (20, 20, 20)
+
+
+class TopDownRenderer:
+    """Draws frames of one field (RGB, ``px_per_m`` pixels per metre, north up)."""
+
+    def __init__(self, field: Field, geometry: RobotGeometry, px_per_m: float = 80.0, margin: float = 0.3) -> None:
+        self.field = field
+        self.geometry = geometry
+        self.scale = px_per_m
+        xmin, ymin, xmax, ymax = field.bounds
+        self.origin = np.array([xmin - margin, ymax + margin])
+        self.size = (int(math.ceil((ymax - ymin + 2 * margin) * px_per_m)),
+                     int(math.ceil((xmax - xmin + 2 * margin) * px_per_m)))
+        self.background = self._draw_background()
+
+    def to_px(self, xy: np.ndarray) -> np.ndarray:
+        """World metres (..., 2) to integer pixel coordinates (..., 2) (u right, v down)."""
+        xy = np.asarray(xy, dtype=np.float64)
+        u = (xy[..., 0] - self.origin[0]) * self.scale
+        v = (self.origin[1] - xy[..., 1]) * self.scale
+        return np.stack((u, v), axis=-1).round().astype(np.int32)
+
+    def _draw_background(self) -> np.ndarray:
+        img = np.empty((*self.size, 3), dtype=np.uint8)
+        img[:] = _SOIL
+        for section in self.field.crop_sections:
+            cv2.polylines(img, [self.to_px(np.asarray(section.exterior.coords))], True, _SECTION, 1, cv2.LINE_AA)
+        polys = [self.to_px(np.asarray(p.exterior.coords)) for p in self.field.plants]
+        cv2.fillPoly(img, polys, _PLANT, cv2.LINE_AA)
+        return img
+
+    def draw(
+        self,
+        pose: np.ndarray,
+        steer: np.ndarray,
+        path: np.ndarray,
+        frames: dict[str, np.ndarray] | None = None,
+        waypoints: np.ndarray | None = None,
+        goal: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """One RGB frame: robot at ``pose`` (3,) with wheels at ``steer`` (4,) rad,
+        the ``path`` (T, 2) m so far, remaining ``waypoints`` (K, 2), the ``goal`` (2,)
+        and camera ``frames`` (name -> BGR image) as insets on the right."""
+        img = self.background.copy()
+        if len(path) > 1:
+            cv2.polylines(img, [self.to_px(path)], False, _PATH, 2, cv2.LINE_AA)
+        if waypoints is not None:
+            for p in self.to_px(waypoints):
+                cv2.circle(img, (int(p[0]), int(p[1])), 3, _WAYPOINT, -1, cv2.LINE_AA)
+        if goal is not None:
+            g = self.to_px(goal)
+            cv2.circle(img, (int(g[0]), int(g[1])), 6, _GOAL, -1, cv2.LINE_AA)
+        self._draw_robot(img, pose, steer)
+        return self._insets(img, frames or {})
+
+    def _draw_robot(self, img: np.ndarray, pose: np.ndarray, steer: np.ndarray) -> None:
+        g = self.geometry
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        rot = np.array([[c, -s], [s, c]])
+        hx, hy = g.wheelbase / 2 + 0.05, g.track / 2 - g.wheel_width
+        body = np.array([[hx, hy], [hx, -hy], [-hx, -hy], [-hx, hy]]) @ rot.T + pose[:2]
+        cv2.polylines(img, [self.to_px(body)], True, _BODY, 2, cv2.LINE_AA)
+        nose = np.array([hx, 0.0]) @ rot.T + pose[:2]
+        cv2.line(img, tuple(int(v) for v in self.to_px(pose[:2])), tuple(int(v) for v in self.to_px(nose)), _BODY, 1)
+        r, w = g.wheel_radius, g.wheel_width / 2
+        for k, centre in enumerate(g.wheel_positions):
+            ck, sk = math.cos(steer[k]), math.sin(steer[k])
+            wheel = np.array([[r, w], [r, -w], [-r, -w], [-r, w]]) @ np.array([[ck, -sk], [sk, ck]]).T + centre
+            cv2.fillPoly(img, [self.to_px(wheel @ rot.T + pose[:2])], _WHEEL, cv2.LINE_AA)
+
+    def _insets(self, img: np.ndarray, frames: dict[str, np.ndarray]) -> np.ndarray:
+        if not frames:
+            return img
+        h = img.shape[0]
+        tiles = []
+        for name, frame in frames.items():
+            tile = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            scale = (h // max(len(frames), 1)) / tile.shape[0]
+            tile = cv2.resize(tile, (max(int(tile.shape[1] * scale), 1), max(int(tile.shape[0] * scale), 1)))
+            cv2.putText(tile, name, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(tile)
+        width = max(t.shape[1] for t in tiles)
+        column = np.zeros((h, width, 3), dtype=np.uint8)
+        y = 0
+        for t in tiles:
+            column[y: y + t.shape[0], : t.shape[1]] = t[: h - y]
+            y += t.shape[0]
+        return np.concatenate((img, column), axis=1)

@@ -1,0 +1,78 @@
+"""A stable-baselines3 ``VecEnv`` over the natively batched environment.
+
+SB3 then trains on N robots stepped as arrays, instead of N Python environments in a
+``DummyVecEnv``. Importing this module imports stable-baselines3 (the ``rl`` extra).
+
+    >>> from fourws.envs.sb3 import BatchedVecEnv
+    >>> venv = BatchedVecEnv(num_envs=16, seed=0, layout="potato")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from fourws.envs.vector import CropRowNavVectorEnv
+
+__all__ = ["BatchedVecEnv"]
+
+
+class BatchedVecEnv(VecEnv):
+    """SB3 view of :class:`fourws.envs.vector.CropRowNavVectorEnv`.
+
+    SB3's conventions: ``step_wait`` returns ``dones = terminated | truncated``; a
+    finished robot's last observation is ``infos[i]["terminal_observation"]``, and
+    ``infos[i]["TimeLimit.truncated"]`` says whether it was a truncation, so that value
+    bootstrapping treats time limits correctly. ``infos[i]["episode_metrics"]`` carries
+    the environment's end-of-episode metrics.
+    """
+
+    def __init__(self, num_envs: int, seed: int | None = None, **kwargs: Any) -> None:
+        self.venv = CropRowNavVectorEnv(num_envs=num_envs, **kwargs)
+        super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        self._seed = seed
+        self._actions: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        obs, _ = self.venv.reset(seed=self._seed)
+        # A later reset() continues the robots' generators instead of replaying episodes.
+        self._seed = None if self._seed is None else self._seed + 1_000_003
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        dones = terminated | truncated
+        infos: list[dict[str, Any]] = [{"is_success": bool(info["is_success"][i])} for i in range(self.num_envs)]
+        if dones.any():
+            metrics = info["final_info"]["episode_metrics"]
+            for i in np.nonzero(dones)[0]:
+                infos[i]["terminal_observation"] = info["final_obs"][i]
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                infos[i]["episode_metrics"] = {k: v[i].item() for k, v in metrics.items()}
+        return obs, reward.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        return [result] * len(self._get_indices(indices))
+
+    def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
+        return [False] * len(self._get_indices(indices))

@@ -1,0 +1,275 @@
+"""Gymnasium environments: API checks, reproducibility, batched = single, rewards, episode ends."""
+
+import math
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import fourws  # noqa: F401  (registers the environments)
+from fourws.controllers import WaypointPD
+from fourws.envs import ENV_IDS, register_envs
+from fourws.envs.config import NavConfig
+from fourws.envs.core import obs_layout, obs_size, steering_rule
+from fourws.kinematics import SteeringMode
+
+NAV = "fourws/CropRowNav-v0"
+ROW = "fourws/RowTracking-v0"
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_env_checker_passes_without_warnings(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_env_checker_passes_without_warnings(env_id):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gym.make(env_id).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, warn=True)
+
+
+def rollout(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, r, term, trunc, _ = env.step(a)
+        out.append(np.append(obs, [r, term, trunc]))
+        if term or trunc:
+            break
+    return out
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_reset_seed_reproduces_episode_bit_for_bit(env_id):
+    actions = np.random.default_rng(1).uniform(-1, 1, (60, 1)).astype(np.float32)
+    a = rollout(gym.make(env_id), 7, actions)
+    b = rollout(gym.make(env_id), 7, actions)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    c = rollout(gym.make(env_id), 8, actions)
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_vector_env_equals_single_envs_with_same_seeds_and_actions():
+    n, steps, seed = 8, 150, 100
+    cfg = NavConfig(max_steps=60)  # short episodes, so autoresets happen within the test
+    venv = gym.make_vec(NAV, num_envs=n, vectorization_mode="vector_entry_point", config=cfg)
+    singles = [gym.make(NAV, config=cfg).unwrapped for _ in range(n)]
+    actions = np.random.default_rng(0).uniform(-1.2, 1.2, (steps, n, 1))
+    vobs, _ = venv.reset(seed=seed)
+    sobs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(singles)])
+    np.testing.assert_array_equal(vobs, sobs)
+    resets = 0
+    for t in range(steps):
+        vobs, vrew, vterm, vtrunc, vinfo = venv.step(actions[t])
+        for i, env in enumerate(singles):
+            obs, rew, term, trunc, info = env.step(actions[t, i])
+            assert rew == vrew[i] and term == vterm[i] and trunc == vtrunc[i]
+            if term or trunc:
+                np.testing.assert_array_equal(vinfo["final_obs"][i], obs)
+                assert vinfo["final_info"]["episode_metrics"]["steps"][i] == info["episode_metrics"]["steps"]
+                obs, _ = env.reset()
+                resets += 1
+            np.testing.assert_array_equal(vobs[i], obs)
+    assert resets >= n  # every robot went through at least one autoreset
+
+
+def test_make_vec_reaches_native_vector_env():
+    from fourws.envs.vector import CropRowNavVectorEnv
+
+    venv = gym.make_vec(NAV, num_envs=3, vectorization_mode="vector_entry_point")
+    assert isinstance(venv.unwrapped, CropRowNavVectorEnv)
+    assert venv.observation_space.shape == (3, obs_size(NavConfig()))
+    with pytest.raises(ValueError, match="geometric"):
+        gym.make_vec(NAV, num_envs=2, vectorization_mode="vector_entry_point", camera_mode="image")
+
+
+def test_reward_is_sum_of_reported_terms_and_weights_apply():
+    env = gym.make(NAV, reward={"cam": 0.0, "time": 2.0})
+    env.reset(seed=3)
+    for _ in range(20):
+        _, r, term, trunc, info = env.step(np.array([0.3], dtype=np.float32))
+        expected = (info["r_dist"] + info["r_ctrl"] + 0.0 * info["r_cam"] + info["r_wp"] + info["r_goal"]
+                    + 2.0 * info["r_time"])
+        assert r == pytest.approx(expected)
+        assert -1 <= info["r_dist"] <= 0 and -1 <= info["r_ctrl"] <= 0 and info["r_time"] == -1
+        if term or trunc:
+            break
+
+
+def test_pd_follower_reaches_goal_with_goal_and_waypoint_rewards():
+    env = gym.make(NAV).unwrapped
+    pd = WaypointPD(env.config)
+    obs, info0 = env.reset(seed=11)
+    total_wp = 0.0
+    for _ in range(500):
+        obs, r, term, trunc, info = env.step(pd(obs)[0])
+        total_wp += info["r_wp"]
+        if term or trunc:
+            break
+    assert term and not trunc
+    assert info["r_goal"] == 100.0 and info["is_success"]
+    m = info["episode_metrics"]
+    assert m["success"] and m["manhattan_distance"] == pytest.approx(info0["manhattan_distance"])
+    assert m["distance_travelled"] > 0.5 * m["manhattan_distance"]
+    # Every waypoint pays 100 / n_wp once.
+    assert total_wp == pytest.approx(100.0)
+
+
+def test_far_from_waypoint_terminates_with_penalty():
+    env = gym.make(NAV).unwrapped
+    env.reset(seed=5)
+    b = env._batch
+    b.pose[0, :2] = b.wps[0, 0] + np.array([1.0, 1.0])  # Manhattan 2 m > 1.5 m
+    _, r, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
+    assert term and not trunc and info["r_goal"] == -100.0 and not info["is_success"]
+
+
+def test_truncation_after_max_steps_with_penalty():
+    env = gym.make(NAV, max_steps=4)
+    env.reset(seed=2)
+    for k in range(4):
+        _, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
+    assert trunc and not term and info["r_goal"] == -100.0
+    assert info["episode_metrics"]["steps"] == 4 and info["episode_metrics"]["time"] == pytest.approx(0.8)
+
+
+def test_bad_actions_raise_and_out_of_range_is_clipped():
+    env = gym.make(NAV).unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan]))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+    a = rollout(gym.make(NAV), 4, [np.array([5.0])] * 10)
+    b = rollout(gym.make(NAV), 4, [np.array([1.0])] * 10)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_unknown_option_is_rejected_with_valid_list():
+    with pytest.raises(ValueError, match="layuot"):
+        gym.make(NAV, layuot="maize")
+    with pytest.raises(ValueError, match="camera_mode"):
+        gym.make(NAV, camera_mode="lidar")
+    with pytest.raises(ValueError, match="dt"):
+        NavConfig(dt=0.0)
+
+
+def test_steering_rule_follows_paper():
+    pose = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.0, 0.0, math.pi]])
+    target = np.array([[1.0, 0.1], [-1.0, 0.2], [0.1, 1.0], [1.0, 0.0], [1.0, 0.0]])
+    mode, direction = steering_rule(pose, target, 0.35)
+    assert list(mode) == [SteeringMode.SYMMETRIC, SteeringMode.SYMMETRIC, SteeringMode.LATERAL,
+                          SteeringMode.ZERO_TURN, SteeringMode.SYMMETRIC]
+    # Waypoint ahead: forwards; behind: backwards; heading pi with the waypoint at +x: backwards.
+    assert direction[0] == 1 and direction[1] == -1 and direction[4] == -1
+
+
+def test_observation_layout_matches_space_and_bounds():
+    cfg = NavConfig(action_history=5)
+    env = gym.make(NAV, config=cfg)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (sum(s for _, s, _ in obs_layout(cfg)),) == env.observation_space.shape
+    for _ in range(30):
+        obs, *_ = env.step(env.action_space.sample())
+        assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+
+
+def test_image_camera_mode_same_layout_and_errors_close_to_geometric():
+    geo = gym.make(NAV).unwrapped
+    img = gym.make(NAV, camera_mode="image").unwrapped
+    o1, i1 = geo.reset(seed=21)
+    o2, i2 = img.reset(seed=21)
+    assert o1.shape == o2.shape
+    pd = WaypointPD(geo.config)
+    diffs = []
+    for _ in range(40):
+        a = pd(o1)[0]
+        o1, _, t1, _, info1 = geo.step(a)
+        o2, _, t2, _, info2 = img.step(a)
+        diffs.append(np.abs(info1["track_error"] - info2["track_error"]))
+        if t1 or t2:
+            break
+    # Same dynamics; only the track errors differ, and mostly by a few pixels.
+    assert np.median(np.concatenate(diffs)) < 10.0
+
+
+def test_render_rgb_array_frame():
+    env = gym.make(NAV, render_mode="rgb_array", camera_mode="image")
+    env.reset(seed=0)
+    env.step(np.zeros(1, dtype=np.float32))
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    row = gym.make(ROW, render_mode="rgb_array")
+    row.reset(seed=0)
+    assert row.render().shape[2] == 3
+
+
+def test_row_tracking_p_controller_follows_row_to_goal():
+    env = gym.make(ROW).unwrapped
+    obs, info = env.reset(seed=4)
+    start = env.pose[0, :2].copy()
+    assert np.hypot(*(info["goal"] - start)) == pytest.approx(9.0, abs=0.01)
+    total = 0.0
+    while True:
+        obs, r, term, trunc, info = env.step(np.array([-2.0 * obs[0]], dtype=np.float32))
+        total += r
+        if term or trunc:
+            break
+    m = info["episode_metrics"]
+    assert m["success"] and 8.9 < m["path_length"] < 9.6
+    assert m["mean_track_error"] < 40
+    # +1 - 1 per step on track, +10 at the goal.
+    assert total == pytest.approx(10.0 - sum(e >= 40 for e in env.errors))
+
+
+def test_row_tracking_losing_the_row_never_pays():
+    env = gym.make(ROW, max_steps=300).unwrapped
+    env.reset(seed=0)
+    total, steps = 0.0, 0
+    while True:
+        _, r, term, trunc, info = env.step(np.array([1.0], dtype=np.float32))  # turn away
+        total += r
+        steps += 1
+        if term or trunc:
+            break
+    assert term and not info["is_success"]
+    assert total <= -300 + 2 * steps  # no better than staying until truncation off the row
+
+
+def test_registration_is_idempotent_and_works_by_entry_point_string():
+    register_envs()
+    register_envs()
+    code = "import gymnasium as gym; e = gym.make('fourws.envs:fourws/CropRowNav-v0'); print(e.reset(seed=0)[0].shape)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == f"({obs_size(NavConfig())},)"
+
+
+def test_sb3_batched_vec_env_reports_terminal_observation():
+    from fourws.envs.sb3 import BatchedVecEnv
+
+    venv = BatchedVecEnv(4, seed=0, max_steps=5)
+    obs = venv.reset()
+    assert obs.shape == (4, obs_size(NavConfig()))
+    for _ in range(5):
+        venv.step_async(np.zeros((4, 1)))
+        obs, rew, dones, infos = venv.step_wait()
+    assert dones.all()
+    for info in infos:
+        assert info["terminal_observation"].shape == obs.shape[1:]
+        assert info["TimeLimit.truncated"] is True
+        assert info["episode_metrics"]["steps"] == 5
