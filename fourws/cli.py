@@ -12,9 +12,16 @@ from collections.abc import Callable, Sequence
 
 import fourws
 
-# name -> (module, help). The module provides ``add_arguments(parser)`` and ``run(args) -> int``.
-_COMMANDS: dict[str, tuple[str, str]] = {
+# name -> (module, help[, suffix]). The module provides ``add_arguments(parser)`` and
+# ``run(args) -> int``, or ``add_<suffix>_arguments`` and ``run_<suffix>`` when several
+# commands share one module.
+_COMMANDS: dict[str, tuple[str, ...]] = {
+    "demo": ("fourws.demo", "run the shipped policy on the default field, print results, save a figure"),
+    "eval": ("fourws.evaluation", "evaluate a policy with the paper's protocol (420 random episodes)"),
     "train": ("fourws.training", "train a policy with stable-baselines3 (needs the rl extra)"),
+    "curves": ("fourws.experiments", "plot learning curves of training runs", "curves"),
+    "track-row": ("fourws.experiments", "the paper's single curved row experiment", "track_row"),
+    "compare-skid": ("fourws.experiments", "C path: 4WIS4WID against a PD skid-steer robot", "compare_skid"),
     "bench": ("fourws.benchmark", "run the performance benchmarks and print a table"),
 }
 
@@ -29,11 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"fourws {fourws.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module_name, help_text) in _COMMANDS.items():
+    for name, (module_name, help_text, *suffix) in _COMMANDS.items():
         module = importlib.import_module(module_name)
-        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip().splitlines()[0])
-        module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        add = getattr(module, f"add_{suffix[0]}_arguments" if suffix else "add_arguments")
+        runner = getattr(module, f"run_{suffix[0]}" if suffix else "run")
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        add(p)
+        p.set_defaults(_run=runner)
     return parser
 
 

@@ -241,8 +241,12 @@ class NavBatch:
     def reset_index(self, i: int, rng: np.random.Generator) -> None:
         """Start a new episode for robot ``i`` drawn from ``rng``."""
         field = self.pool[int(rng.integers(len(self.pool)))] if self.pool else sample_field(self.layout, rng)
-        grid, rows = self._field_data(field)
-        ep = sample_episode(self.cfg, rng, field, grid)
+        grid, _ = self._field_data(field)
+        self.start_episode(i, sample_episode(self.cfg, rng, field, grid))
+
+    def start_episode(self, i: int, ep: Episode) -> None:
+        """Start robot ``i`` on a given episode (used by :meth:`reset_index` and scripted scenarios)."""
+        _, rows = self._field_data(ep.field)
         self.episodes[i] = ep
         self._fit_arrays(ep)
         self.pose[i] = ep.start
@@ -398,6 +402,10 @@ class NavBatch:
         self.wp_idx, consumed = advance_waypoints(self.wps, self.n_wp, self.wp_idx, xy, cfg.waypoint_tolerance)
         md = manhattan_distance(xy, target_waypoint(self.wps, self.n_wp, self.wp_idx))
         success = np.hypot(*(xy - self.goal).T) <= cfg.goal_tolerance
+        # The goal is the last waypoint: reaching it (Euclidean tolerance) also pays the
+        # shares of waypoints still open, so a finished route always pays the full 100.
+        consumed = consumed + np.where(success, self.n_wp - self.wp_idx, 0)
+        self.wp_idx = np.where(success, self.n_wp, self.wp_idx)
         lost = (md >= cfg.max_waypoint_distance) & ~success
         terminated = success | lost
         truncated = (self.steps >= cfg.max_steps) & ~terminated

@@ -1,0 +1,210 @@
+"""The paper's evaluation protocol: ``fourws eval`` and ``fourws demo``.
+
+Each of ``episodes`` episodes draws a fresh field, start and goal (episode i is seeded
+with ``seed + i``, so any subset can be replayed). The results table reports, as in
+the paper, the success percentage and the means of distance travelled, route
+Manhattan distance and time **over the successful episodes**, plus two metrics the
+paper does not have: plants damaged and the mean track error (over all episodes).
+
+Episodes run in lockstep on several single environments so that the policy is
+evaluated on a batch of observations at a time; results do not depend on the batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["EvalResult", "add_arguments", "evaluate", "format_table", "make_policy", "run", "shipped_policy_path"]
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+#: The shipped default policy for ``CropRowNav-v0`` (trained by the command in its run.json).
+SHIPPED_POLICY = "ppo_croprownav"
+
+
+def shipped_policy_path(name: str = SHIPPED_POLICY) -> Path:
+    """Path of a policy shipped inside the package (``fourws/policies/NAME.zip``)."""
+    from importlib.resources import files
+
+    return Path(str(files("fourws.policies") / f"{name}.zip"))
+
+
+def make_policy(spec: str, config: Any = None) -> tuple[Policy, Callable[[], None]]:
+    """A batched policy ``obs (N, D) -> actions (N, 1)`` and its per-episode reset.
+
+    ``spec``: ``"default"`` (the shipped PPO policy), a path to a saved model or run
+    directory, ``"pd"`` (the classical :class:`fourws.controllers.WaypointPD`), or
+    ``"random"`` (uniform actions, seeded).
+    """
+    if spec == "pd":
+        from fourws.controllers import WaypointPD
+
+        pd = WaypointPD(config)
+        return pd, pd.reset
+    if spec == "random":
+        rng = np.random.default_rng(0)
+        return (lambda obs: rng.uniform(-1, 1, (len(obs), 1)).astype(np.float32)), (lambda: None)
+    from fourws.training import load_policy
+
+    model = load_policy(shipped_policy_path() if spec == "default" else spec)
+    return (lambda obs: model.predict(obs, deterministic=True)[0]), (lambda: None)
+
+
+@dataclass
+class EvalResult:
+    """Per-episode metrics and the summary of an evaluation."""
+
+    episodes: list[dict[str, Any]]
+    summary: dict[str, float] = field(default_factory=dict)
+    paths: list[np.ndarray] = field(default_factory=list, repr=False)
+    fields: list[Any] = field(default_factory=list, repr=False)
+    starts: list[np.ndarray] = field(default_factory=list, repr=False)
+    goals: list[np.ndarray] = field(default_factory=list, repr=False)
+
+    def to_json(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps({"summary": self.summary, "episodes": self.episodes}, indent=2))
+
+    def to_csv(self, path: str | Path) -> None:
+        keys = list(self.episodes[0])
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(self.episodes)
+
+
+def summarise(episodes: list[dict[str, Any]]) -> dict[str, float]:
+    """The paper's table from per-episode metrics (means over successes, as in the paper)."""
+    ok = [e for e in episodes if e["success"]]
+
+    def mean(key: str, rows: list[dict[str, Any]]) -> float:
+        return float(np.mean([e[key] for e in rows])) if rows else math.nan
+
+    return {
+        "episodes": len(episodes),
+        "successes": len(ok),
+        "success_rate": len(ok) / len(episodes) if episodes else math.nan,
+        "mean_distance_travelled": mean("distance_travelled", ok),
+        "mean_manhattan_distance": mean("manhattan_distance", ok),
+        "mean_time": mean("time", ok),
+        "mean_plants_damaged": mean("plants_damaged", episodes),
+        "mean_track_error": mean("mean_track_error", episodes),
+    }
+
+
+def format_table(summary: dict[str, float], title: str = "Results") -> str:
+    """The summary as the paper's results table (plain text)."""
+    n, k = summary["episodes"], summary["successes"]
+    rows = [
+        ("Success Percentage", f"{100 * summary['success_rate']:.2f} % ({k}/{n})"),
+        ("Mean Distance Travelled", f"{summary['mean_distance_travelled']:.2f} m"),
+        ("Mean Manhattan Distance", f"{summary['mean_manhattan_distance']:.2f} m"),
+        ("Mean Time Taken", f"{summary['mean_time']:.1f} s"),
+        ("Mean Plants Damaged", f"{summary['mean_plants_damaged']:.2f}"),
+        ("Mean Track Error", f"{summary['mean_track_error']:.1f} px"),
+    ]
+    width = max(len(r[0]) for r in rows)
+    lines = [title, "-" * (width + 24)] + [f"{a.ljust(width)}  {b}" for a, b in rows]
+    return "\n".join(lines)
+
+
+def evaluate(
+    policy: Policy,
+    episodes: int = 420,
+    seed: int = 10_000,
+    env_id: str = "fourws/CropRowNav-v0",
+    env_kwargs: dict[str, Any] | None = None,
+    reset_policy: Callable[[], None] | None = None,
+    batch: int = 16,
+    keep_paths: int = 0,
+) -> EvalResult:
+    """Run ``episodes`` episodes of ``policy``; episode i is seeded with ``seed + i``.
+
+    Args:
+        policy: batched policy ``obs (N, D) -> actions (N, 1)``.
+        episodes: number of episodes (the paper: 420).
+        seed: seed of the first episode.
+        env_id: environment id.
+        env_kwargs: environment options.
+        reset_policy: called when a new group of episodes starts (stateful controllers).
+        batch: episodes run in lockstep.
+        keep_paths: keep the robot paths of the first this many episodes.
+    """
+    import fourws  # noqa: F401  (registers the environments)
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    env_kwargs = dict(env_kwargs or {})
+    envs = [gym.make(env_id, **env_kwargs).unwrapped for _ in range(min(batch, episodes))]
+    results: list[dict[str, Any] | None] = [None] * episodes
+    kept: dict[str, list] = {"paths": [], "fields": [], "starts": [], "goals": []}
+    for start in range(0, episodes, len(envs)):
+        group = list(range(start, min(start + len(envs), episodes)))
+        active = envs[: len(group)]
+        obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(active, group)])
+        if reset_policy is not None:
+            reset_policy()
+        trails = [[_position(env)] for env in active]
+        running = np.ones(len(group), dtype=bool)
+        while running.any():
+            actions = np.asarray(policy(obs), dtype=np.float32).reshape(len(group), -1)
+            for j, env in enumerate(active):
+                if not running[j]:
+                    continue
+                o, _, term, trunc, info = env.step(actions[j])
+                obs[j] = o
+                trails[j].append(_position(env))
+                if term or trunc:
+                    running[j] = False
+                    results[group[j]] = {"episode": group[j], "seed": seed + group[j], **info["episode_metrics"]}
+        for j, i in enumerate(group):
+            if i < keep_paths:
+                path = np.array(trails[j])
+                kept["paths"].append(path)
+                kept["fields"].append(active[j].field if hasattr(active[j], "field") else active[j]._batch.episodes[0].field)
+                kept["starts"].append(path[0])
+                kept["goals"].append(active[j].goal if hasattr(active[j], "goal") else active[j]._batch.goal[0].copy())
+    rows = [r for r in results if r is not None]
+    return EvalResult(episodes=rows, summary=summarise(rows), **kept)
+
+
+def _position(env: Any) -> np.ndarray:
+    """Robot centre of a fourws environment, m."""
+    return (env._batch.pose[0, :2] if hasattr(env, "_batch") else env.pose[0, :2]).copy()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", default="default", help="'default' (shipped PPO), a model path, 'pd' or 'random'")
+    parser.add_argument("--episodes", type=int, default=420)
+    parser.add_argument("--seed", type=int, default=10_000, help="seed of the first episode (training uses < 10000)")
+    parser.add_argument("--layout", default=None, help="field layout (default: potato)")
+    parser.add_argument("--camera", choices=("geometric", "image"), default="geometric")
+    parser.add_argument("--out", default="out/eval", help="directory for results.json and episodes.csv")
+
+
+def run(args: argparse.Namespace) -> int:
+    env_kwargs: dict[str, Any] = {"camera_mode": args.camera}
+    if args.layout:
+        env_kwargs["layout"] = args.layout
+    from fourws.envs.config import NavConfig
+
+    policy, reset = make_policy(args.policy, NavConfig(**env_kwargs))
+    result = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs, reset_policy=reset)
+    title = f"Results: policy={args.policy} layout={args.layout or 'potato'} camera={args.camera} seed={args.seed}"
+    print(format_table(result.summary, title))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result.summary.update(policy=args.policy, layout=args.layout or "potato", camera=args.camera, seed=args.seed)
+    result.to_json(out / "results.json")
+    result.to_csv(out / "episodes.csv")
+    print(f"\nwrote {out / 'results.json'} and {out / 'episodes.csv'}")
+    return 0
