@@ -174,7 +174,9 @@ def evaluate(
                 kept["starts"].append(path[0])
                 kept["goals"].append(active[j].goal if hasattr(active[j], "goal") else active[j]._batch.goal[0].copy())
     rows = [r for r in results if r is not None]
-    return EvalResult(episodes=rows, summary=summarise(rows), **kept)
+    # The paper's table is about navigation; other tasks summarise their own metrics.
+    summary = summarise(rows) if env_id == "fourws/CropRowNav-v0" else {}
+    return EvalResult(episodes=rows, summary=summary, **kept)
 
 
 def _position(env: Any) -> np.ndarray:

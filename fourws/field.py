@@ -590,9 +590,19 @@ class Field:
         unsure &= ~touch
         disc, plant = np.nonzero(unsure)
         if disc.size:
-            dist, inside = _boundary_distance(flat[disc], self._edges[:, plant])
-            touch[disc, plant] = inside | (dist <= radius)
+            touch[disc, plant] = disc_touches_polygon(flat[disc], radius, self._edges[:, plant])
         return touch.reshape(n, k, -1).any(axis=1)
+
+    def plant_edges(self, plants: np.ndarray) -> np.ndarray:
+        """Edge data (5, C, V) of the footprints of ``plants`` (C,) for :func:`disc_touches_polygon`."""
+        return self._edges[:, plants]
+
+
+def disc_touches_polygon(centres: np.ndarray, radius: float, edges: np.ndarray) -> np.ndarray:
+    """Whether discs (C, 2) of ``radius`` m intersect polygons (edge data (5, C, V) from
+    :meth:`Field.plant_edges`), one polygon per disc; boundary contact counts."""
+    dist, inside = _boundary_distance(centres, edges)
+    return inside | (dist <= radius)
 
 
 def _edges(vertices: np.ndarray) -> np.ndarray:

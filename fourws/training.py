@@ -47,20 +47,20 @@ def _algo_class(algo: str):
 
 
 def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any], monitor_path: Path | None):
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecMonitor
+    """Robots to train on: the batched env for CropRowNav-v0, else ``n_envs`` Python envs."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    import fourws  # noqa: F401  (registers the environments)
 
     if env_id == "fourws/CropRowNav-v0" and env_kwargs.get("camera_mode", "geometric") == "geometric":
         from fourws.envs.sb3 import BatchedVecEnv
 
         venv = BatchedVecEnv(n_envs, seed=seed, **env_kwargs)
-        return VecMonitor(venv, str(monitor_path) if monitor_path else None,
-                          info_keywords=("is_success",))
-    import fourws  # noqa: F401  (registers the environments)
-
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
-                        monitor_dir=str(monitor_path.parent) if monitor_path else None,
-                        monitor_kwargs={"info_keywords": ("is_success",)})
+    else:
+        venv = DummyVecEnv([lambda: gym.make(env_id, **env_kwargs) for _ in range(n_envs)])
+        venv.seed(seed)
+    return VecMonitor(venv, str(monitor_path) if monitor_path else None, info_keywords=("is_success",))
 
 
 def train(

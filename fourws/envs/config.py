@@ -73,7 +73,10 @@ class NavConfig:
             3.0; with 0.1 the robot drives at 0.3 m/s, so a 5 m route takes about
             17 s (the paper's mean: 4.93 m in 17.3 s) and 80-90 steps of 0.2 s.
         v_x: the paper's symmetric-4WS forward speed magnitude, paper units.
-        omega_symmetric: yaw rate at action +-1 in symmetric 4WS, rad/s (paper: 1).
+        omega_symmetric: yaw rate at action +-1 in symmetric 4WS, rad/s. The paper's
+            table has 1 at v_x = 3, where ``|omega| t / 2`` stays well below ``|v_x|``
+            and the centre of rotation outside the robot; at 0.3 m/s, 0.5 rad/s keeps
+            that regime (0.19 < 0.3 m/s), so no inner wheel has to reverse and flip.
         omega_other: command at action +-1 in zero turn (yaw rate, rad/s) and in
             lateral movement (wheel angular velocity, rad/s); the paper's x3 scaling.
         zero_turn_threshold: heading error from the row direction above which the
@@ -84,6 +87,9 @@ class NavConfig:
         max_waypoint_distance: the episode fails once the Manhattan distance to the
             current waypoint reaches this, m (paper: 1.5).
         waypoint_spacing: spacing of planned waypoints along a leg, m.
+        lateral_clearance: the planner keeps lateral legs at least this far (m,
+            longitudinally) from every crop section. 0.6 leaves the wheels 0.19 m clear
+            of the outermost leaves even with a 0.35 rad heading error.
         goal_reward: +reward at the goal and -reward on failure or truncation (100).
         waypoint_reward: shared by the route's waypoints, each gets this / n_wp (100).
         cam_error_threshold: track error (px) at or below which r_cam = +1 (40).
@@ -105,7 +111,7 @@ class NavConfig:
     dt: float = 0.2
     speed_scale: float = 0.1
     v_x: float = 3.0
-    omega_symmetric: float = 1.0
+    omega_symmetric: float = 0.5
     omega_other: float = 3.0
     zero_turn_threshold: float = 0.35
     max_steps: int = 500
@@ -113,6 +119,7 @@ class NavConfig:
     waypoint_tolerance: float = 0.3
     max_waypoint_distance: float = 1.5
     waypoint_spacing: float = 0.5
+    lateral_clearance: float = 0.6
     goal_reward: float = 100.0
     waypoint_reward: float = 100.0
     cam_error_threshold: float = 40.0
@@ -129,7 +136,7 @@ class NavConfig:
         _check_common(self)
         _check_positive(
             self, "dt", "speed_scale", "v_x", "omega_symmetric", "omega_other", "zero_turn_threshold",
-            "goal_tolerance", "waypoint_tolerance", "max_waypoint_distance", "waypoint_spacing",
+            "goal_tolerance", "waypoint_tolerance", "max_waypoint_distance", "waypoint_spacing", "lateral_clearance",
             "goal_reward", "waypoint_reward", "cam_error_threshold", "px_per_m",
         )
         if self.waypoint_tolerance >= self.max_waypoint_distance:
@@ -158,7 +165,9 @@ class RowTrackingConfig:
         camera_mode: ``"geometric"`` or ``"image"``; only the front camera is used.
         dt: control period, s.
         forward_speed: constant symmetric-4WS speed, m/s (9 m in about 28 s as in the paper).
-        omega_max: yaw rate at action +-1, rad/s.
+        omega_max: yaw rate at action +-1, rad/s; 0.5 keeps ``omega t / 2`` below the
+            forward speed (no inner wheel reverses) and is twice the yaw rate the
+            tightest bend of ``curved_row`` needs.
         start_distance: the robot starts this far before the goal, m (paper: 9).
         goal_tolerance: goal reached within this distance, m.
         max_steps: truncation, steps.
@@ -178,7 +187,7 @@ class RowTrackingConfig:
     camera_mode: str = "geometric"
     dt: float = 0.2
     forward_speed: float = 0.32
-    omega_max: float = 1.0
+    omega_max: float = 0.5
     start_distance: float = 9.0
     goal_tolerance: float = 0.3
     max_steps: int = 400

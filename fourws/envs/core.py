@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fourws.envs.config import NavConfig
-from fourws.field import Field, load_layout, sample_field
+from fourws.field import Field, disc_touches_polygon, load_layout, sample_field
 from fourws.kinematics import SteeringMode, _wheel_states, body_twist, mode_rest_angles
 from fourws.planning import LaneGrid, Route, advance_waypoints, manhattan_distance, target_waypoint
 from fourws.robot import step as robot_step
@@ -110,7 +110,7 @@ def sample_episode(
     if field is None:
         field = sample_field(load_layout(cfg.layout), rng)
     if grid is None:
-        grid = LaneGrid(field)
+        grid = LaneGrid(field, cfg.lateral_clearance)
     n_rows = len(field.rows)
     xmin, ymin, xmax, ymax = field.bounds
     for _ in range(_MAX_SPAWN_TRIES):
@@ -235,6 +235,7 @@ class NavBatch:
         # Where track errors come from: the geometric path by default; the single env in
         # image mode swaps in its render + Hough pipeline. Called with robot indices.
         self.error_source = self._track_errors
+        self._stale: list[int] = []  # robots whose new episode has no track error yet
 
     # --- episodes -------------------------------------------------------------------
 
@@ -277,7 +278,7 @@ class NavBatch:
         for v in self.reward_sums.values():
             v[i] = 0.0
         self._set_rows(i, rows)
-        self.track_error[i] = self.error_source(np.array([i]))[0]
+        self._stale.append(i)
 
     def _fit_arrays(self, ep: Episode) -> None:
         # Routes and plant counts vary between episodes; padded arrays grow when needed
@@ -306,7 +307,7 @@ class NavBatch:
             live = {id(f) for f in self.pool} | {id(e.field) for e in self.episodes if e is not None}
             for k in [k for k in self._field_cache if k not in live]:
                 del self._field_cache[k]
-            self._field_cache[key] = (field, LaneGrid(field), prepare_rows(field.rows))
+            self._field_cache[key] = (field, LaneGrid(field, self.cfg.lateral_clearance), prepare_rows(field.rows))
         return self._field_cache[key][1:]
 
     def _set_rows(self, i: int, seg) -> None:
@@ -348,6 +349,17 @@ class NavBatch:
             out[:, c] = geometric_track_error(rows, cam, poses, self.detector)[0]
         return out
 
+    def refresh(self) -> None:
+        """Compute the first track errors of the episodes started since the last call.
+
+        Robots reset together (several per step in a large vector env) are measured in
+        one batched call; :meth:`observe` calls this itself.
+        """
+        if self._stale:
+            idx = np.array(self._stale)
+            self._stale = []
+            self.track_error[idx] = self.error_source(idx)
+
     # --- stepping -------------------------------------------------------------------
 
     def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
@@ -360,6 +372,7 @@ class NavBatch:
             A dict of (N,) arrays: ``reward``, ``terminated``, ``truncated``,
             ``success``, one ``r_<term>`` per reward term, and ``damage_new``.
         """
+        self.refresh()
         cfg = self.cfg
         g = cfg.robot.geometry
         a = np.clip(actions, -1.0, 1.0)
@@ -375,25 +388,31 @@ class NavBatch:
         self.steps += 1
         self.distance += np.hypot(*(self.pose[:, :2] - old_xy).T)
 
-        # Crop damage: wheel contact patches as discs of the tyre's half width. A cheap
-        # bounding-disc test over the padded plant arrays finds candidates; only robots
-        # with a candidate ask their field for the exact footprint test.
+        # Crop damage: wheel contact patches as discs of the tyre's half width. Cheap
+        # bounding-disc tests over the padded plant arrays (robot, then wheel) find the
+        # few candidate pairs; only those get the exact footprint test.
         radius = g.wheel_width / 2
         contacts = wheel_contact_points(self.pose, g)
         new_damage = np.zeros(self.n, dtype=np.int64)
-        dc = self.plant_xy - self.pose[:, None, :2]
+        # Per-coordinate arithmetic: numpy reductions over a length-2 axis are slow.
+        dx = self.plant_xy[:, :, 0] - self.pose[:, 0:1]
+        dy = self.plant_xy[:, :, 1] - self.pose[:, 1:2]
         reach = self.plant_radius + (radius + self._half_diagonal)
-        robot, plant = np.nonzero(((dc * dc).sum(-1) <= reach * reach) & ~self.damaged)
-        near = np.zeros(self.n, dtype=bool)
+        robot, plant = np.nonzero((dx * dx + dy * dy <= reach * reach) & ~self.damaged)
         if robot.size:
             d = contacts[robot] - self.plant_xy[robot, plant][:, None, :]
-            hit = ((d * d).sum(-1) <= ((self.plant_radius[robot, plant] + radius) ** 2)[:, None]).any(axis=1)
-            near[robot[hit]] = True
-        for i in np.nonzero(near)[0]:
-            field = self.episodes[i].field
-            hit = field.discs_touch_plants(contacts[i: i + 1], radius)[0] & ~self.damaged[i, : field.n_plants]
-            new_damage[i] = hit.sum()
-            self.damaged[i, : field.n_plants] |= hit
+            near = (d * d).sum(-1) <= ((self.plant_radius[robot, plant] + radius) ** 2)[:, None]
+            pair, wheel = np.nonzero(near)
+            if pair.size:
+                # Exact footprint test for the few wheel-plant pairs that are close.
+                r, p = robot[pair], plant[pair]
+                edges = np.concatenate([self.episodes[ri].field.plant_edges(p[k: k + 1])
+                                        for k, ri in enumerate(r)], axis=1)
+                hit = disc_touches_polygon(contacts[r, wheel], radius, edges)
+                self.damaged[r[hit], p[hit]] = True
+                # A plant touched by two wheels in one step counts once.
+                n_p = self.plant_xy.shape[1]
+                new_damage = np.bincount(np.unique(r[hit] * n_p + p[hit]) // n_p, minlength=self.n)
 
         self.track_error = self.error_source()
         self.error_sum += self.track_error.min(axis=1)
@@ -414,7 +433,8 @@ class NavBatch:
         terms = {
             "dist": -np.minimum(md / cfg.max_waypoint_distance, 1.0),
             "ctrl": -np.abs(a - self.last_action) / 2.0,
-            "cam": (self.track_error <= cfg.cam_error_threshold).any(axis=1).astype(np.float64),
+            "cam": ((self.track_error[:, 0] <= cfg.cam_error_threshold)
+                    | (self.track_error[:, 1] <= cfg.cam_error_threshold)).astype(np.float64),
             "wp": consumed * (cfg.waypoint_reward / self.n_wp),
             "goal": np.where(success, cfg.goal_reward, np.where(lost | truncated, -cfg.goal_reward, 0.0)),
             "time": np.full(self.n, -1.0),
@@ -434,6 +454,7 @@ class NavBatch:
 
     def observe(self) -> np.ndarray:
         """(N, obs_size) float32 observations in [-1, 1] (layout: :func:`obs_layout`)."""
+        self.refresh()
         cfg = self.cfg
         target = target_waypoint(self.wps, self.n_wp, self.wp_idx)
         md = manhattan_distance(self.pose[:, :2], target)

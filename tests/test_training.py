@@ -1,0 +1,112 @@
+"""Training, evaluation and the experiment commands (fast versions of the real runs)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fourws.cli import _COMMANDS, main
+from fourws.evaluation import evaluate, make_policy, shipped_policy_path, summarise
+from fourws.training import load_policy, train
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    train("ppo", timesteps=2048, seed=0, out=out, progress_bar=False)
+    return out
+
+
+def test_short_training_writes_a_model_that_loads_and_acts(tiny_run):
+    meta = json.loads((tiny_run / "run.json").read_text())
+    assert meta["algo"] == "ppo" and meta["seed"] == 0 and meta["timesteps"] == 2048
+    assert "fourws train" in meta["command"]
+    model = load_policy(tiny_run)
+    action, _ = model.predict(np.zeros((3, model.observation_space.shape[0]), dtype=np.float32), deterministic=True)
+    assert action.shape == (3, 1)
+    assert (tiny_run / "monitor.csv").read_text().count("\n") > 2
+
+
+def test_missing_or_corrupted_policy_gives_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no policy file"):
+        load_policy(tmp_path / "nothing.zip")
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"this is not a zip file")
+    with pytest.raises(ValueError, match="not a readable"):
+        load_policy(bad)
+
+
+def test_other_algorithms_train_briefly(tmp_path):
+    for algo in ("sac", "td3", "a2c"):
+        path = train(algo, timesteps=300, seed=1, out=tmp_path / algo, progress_bar=False)
+        assert load_policy(path.parent).predict(np.zeros((1, 25), dtype=np.float32))[0].shape == (1, 1)
+
+
+def test_shipped_policy_reaches_documented_success():
+    # docs/results.md documents the shipped policy's success on the 420-episode protocol;
+    # 40 unseen episodes must not fall below it by more than statistical error allows.
+    documented = json.loads(shipped_policy_path().with_suffix(".json").read_text())["eval"]["success_rate"]
+    policy, reset = make_policy("default")
+    result = evaluate(policy, episodes=40, seed=50_000, reset_policy=reset)
+    p = documented
+    sigma = np.sqrt(max(p * (1 - p), 0.02) / 40)
+    assert result.summary["success_rate"] >= p - 3 * sigma
+
+
+def test_summary_means_are_over_successes():
+    eps = [
+        {"success": True, "distance_travelled": 4.0, "manhattan_distance": 5.0, "time": 10.0, "plants_damaged": 0,
+         "mean_track_error": 10.0},
+        {"success": False, "distance_travelled": 100.0, "manhattan_distance": 7.0, "time": 100.0,
+         "plants_damaged": 2, "mean_track_error": 30.0},
+    ]
+    s = summarise(eps)
+    assert s["success_rate"] == 0.5
+    assert s["mean_distance_travelled"] == 4.0 and s["mean_time"] == 10.0 and s["mean_manhattan_distance"] == 5.0
+    assert s["mean_plants_damaged"] == 1.0 and s["mean_track_error"] == 20.0
+
+
+def test_eval_results_do_not_depend_on_batching():
+    policy, reset = make_policy("pd")
+    a = evaluate(policy, episodes=5, seed=7, reset_policy=reset, batch=1)
+    b = evaluate(policy, episodes=5, seed=7, reset_policy=reset, batch=5)
+    assert a.episodes == b.episodes
+
+
+def test_demo_runs_headless_and_writes_figure(tmp_path, capsys):
+    out = tmp_path / "demo.png"
+    assert main(["demo", "--episodes", "2", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    assert "Success Percentage" in capsys.readouterr().out
+
+
+def test_eval_writes_json_and_csv(tmp_path):
+    assert main(["eval", "--policy", "pd", "--episodes", "3", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["summary"]["episodes"] == 3 and len(data["episodes"]) == 3
+    assert (tmp_path / "episodes.csv").read_text().count("\n") == 4
+
+
+def test_curves_track_row_and_compare_skid(tiny_run, tmp_path):
+    assert main(["curves", str(tiny_run), "--out", str(tmp_path / "c.png"), "--window", "5"]) == 0
+    assert (tmp_path / "c_reward.png").exists() and (tmp_path / "c_length.png").exists()
+    assert main(["track-row", "--policy", "p", "--iterations", "2", "--camera", "geometric",
+                 "--out", str(tmp_path / "t.png")]) == 0
+    summary = json.loads((tmp_path / "t.json").read_text())
+    assert summary["iterations"] == 2 and 8.5 < summary["path_length"] < 10
+    assert (tmp_path / "t_path.png").exists() and (tmp_path / "t_error.png").exists()
+    assert main(["compare-skid", "--policy", "pd", "--out", str(tmp_path / "s.png")]) == 0
+    res = json.loads((tmp_path / "s.json").read_text())
+    skid, wis = res["PD controller (skid steer)"], res["PD waypoint follower (4WIS4WID)"]
+    assert skid["reached"] and wis["reached"]
+    # The paper's finding: rotating in place makes the skid-steer robot slower.
+    assert wis["time"] < skid["time"]
+
+
+@pytest.mark.parametrize("command", [None, *_COMMANDS])
+def test_every_command_help_works(command):
+    args = [sys.executable, "-m", "fourws", *([command] if command else []), "--help"]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "usage" in out.stdout
