@@ -2,6 +2,7 @@
 
 Each suite is a module ``benchmarks/bench_*.py`` with ``run(quick: bool) -> list[dict]``; a row is
 ``{"name", "value", "unit", "target"}`` where ``target`` is a human-readable goal such as ">= 1e7".
+A suite with ``RUN_BY_DEFAULT = False`` (minutes long) runs only when named.
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ def run_suites(names: list[str] | None = None, quick: bool = False) -> list[dict
         module = importlib.util.module_from_spec(spec)
         assert spec.loader is not None
         spec.loader.exec_module(module)
+        if not names and not getattr(module, "RUN_BY_DEFAULT", True):
+            continue
         for row in module.run(quick=quick):
             rows.append({"suite": suite, **row})
     return rows

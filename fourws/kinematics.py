@@ -107,18 +107,9 @@ class RobotGeometry:
         )
         positions.setflags(write=False)
         object.__setattr__(self, "_positions", positions)
-        # The wheel-velocity map v = J @ (v_x, v_y, omega) is constant for a geometry:
-        # rows (1, 0, -r_y) and (0, 1, r_x) for each wheel, x components first.
-        jac = np.zeros((8, 3))
-        jac[:4, 0] = 1.0
-        jac[:4, 2] = -positions[:, 1]
-        jac[4:, 1] = 1.0
-        jac[4:, 2] = positions[:, 0]
-        pinv = np.linalg.pinv(jac)
-        jac.setflags(write=False)
-        pinv.setflags(write=False)
-        object.__setattr__(self, "_jacobian", jac)
-        object.__setattr__(self, "_jacobian_pinv", pinv)
+        # Sum of squared wheel distances from the centroid: the yaw term of J^T J for the
+        # wheel-velocity map v = J (v_x, v_y, omega) (see _forward_kinematics).
+        object.__setattr__(self, "_r2", float((positions**2).sum()))
 
     @property
     def wheel_positions(self) -> np.ndarray:
@@ -322,12 +313,23 @@ def forward_kinematics(
 def _forward_kinematics(
     angles: np.ndarray, speeds: np.ndarray, geometry: RobotGeometry
 ) -> tuple[np.ndarray, np.ndarray]:
-    # Unchecked kernel of forward_kinematics.
+    # Unchecked kernel of forward_kinematics. The wheels sit symmetrically about the
+    # centroid (sum r_x = sum r_y = 0), so J^T J is diagonal and the least-squares twist
+    # separates into means and one weighted sum. Writing the sums out term by term keeps
+    # every robot's result independent of the batch size (a BLAS product would not).
+    pos = geometry.wheel_positions
     contact = speeds * geometry.wheel_radius
-    v = np.concatenate((contact * np.cos(angles), contact * np.sin(angles)), axis=1)
-    twist = v @ geometry._jacobian_pinv.T  # type: ignore[attr-defined]
-    err = twist @ geometry._jacobian.T - v  # type: ignore[attr-defined]
-    residual = np.sqrt((err * err).sum(axis=1) / 4.0)
+    vx = contact * np.cos(angles)
+    vy = contact * np.sin(angles)
+    moment = vy * pos[:, 0] - vx * pos[:, 1]
+    twist = np.empty((angles.shape[0], 3))
+    twist[:, 0] = (vx[:, 0] + vx[:, 1] + vx[:, 2] + vx[:, 3]) / 4.0
+    twist[:, 1] = (vy[:, 0] + vy[:, 1] + vy[:, 2] + vy[:, 3]) / 4.0
+    twist[:, 2] = (moment[:, 0] + moment[:, 1] + moment[:, 2] + moment[:, 3]) / geometry._r2  # type: ignore[attr-defined]
+    ex = twist[:, 0:1] - twist[:, 2:3] * pos[:, 1] - vx
+    ey = twist[:, 1:2] + twist[:, 2:3] * pos[:, 0] - vy
+    e2 = ex * ex + ey * ey
+    residual = np.sqrt((e2[:, 0] + e2[:, 1] + e2[:, 2] + e2[:, 3]) / 4.0)
     return twist, residual
 
 

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from fourws.kinematics import (
@@ -242,6 +242,9 @@ def test_ik_fk_round_trip(g, cmd):
 @settings(max_examples=300, deadline=None)
 @given(geometries, st.floats(-3.0, 3.0), st.floats(-3.0, 3.0))
 def test_steering_condition_holds_for_every_symmetric_command(g, v_x, omega):
+    # Commands of ~1e-9 m/s leave some wheels at their rest angle (a still contact point
+    # has no rolling direction); test_zero_command_keeps_previous_angles covers that.
+    assume(max(abs(v_x), abs(omega)) > 1e-6)
     angles, _ = inverse_kinematics(v_x, omega, SteeringMode.SYMMETRIC, g)
     _, rhs, residual = steering_condition(angles, g)
     assert np.isfinite(residual).all()

@@ -97,17 +97,17 @@ class CropRowNavEnv(gym.Env):
         return self._topdown_cache[key][1]
 
     def _image_errors(self, idx: np.ndarray | None = None) -> np.ndarray:
-        from fourws.camera import render_camera
-        from fourws.perception import detect_row
+        from fourws.camera import Photometric
+        from fourws.perception import render_and_detect
 
         topdown = self._topdown()
         pose = self._batch.pose[0]
+        photometric = Photometric() if self.config.photometric else None
         out = np.empty((1, 2))
-        photometric = self.config.photometric or None
         for c, cam in enumerate(self.config.robot.cameras[:2]):
-            image = render_camera(topdown, cam, pose, rng=self.np_random if photometric else None)
-            self._frames[("front", "rear")[c]] = image
-            out[0, c] = detect_row(image, self._batch.detector).error
+            det = render_and_detect(topdown, cam, pose, self._batch.detector, rng=self.np_random,
+                                    photometric=photometric)
+            out[0, c] = det.error
         return out
 
     # --- Gymnasium API ----------------------------------------------------------------
@@ -129,6 +129,7 @@ class CropRowNavEnv(gym.Env):
         out = self._batch.step(check_actions(action, 1))
         b = self._batch
         self._path.append(b.pose[0, :2].copy())
+        self._frames = {}
         terminated, truncated = bool(out["terminated"][0]), bool(out["truncated"][0])
         info: dict[str, Any] = {k: float(v[0]) for k, v in out.items() if k.startswith("r_")}
         info.update(
@@ -153,7 +154,7 @@ class CropRowNavEnv(gym.Env):
 
         if self._renderer is None or self._renderer.field is not self._batch.episodes[0].field:
             self._renderer = TopDownRenderer(self._batch.episodes[0].field, self.config.robot.geometry)
-        if self.config.camera_mode != "image" or not self._frames:
+        if not self._frames:
             self._frames = self._camera_frames()
         b = self._batch
         frame = self._renderer.draw(b.pose[0], b.steer[0], np.array(self._path), self._frames,
