@@ -13,6 +13,7 @@ crop damage -> camera track errors -> waypoint progress -> reward -> observation
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -226,6 +227,10 @@ class NavBatch:
             pool_rng = np.random.default_rng(cfg.pool_seed)
             self.pool = [sample_field(self.layout, pool_rng) for _ in range(cfg.field_pool)]
         self._cameras = cfg.robot.cameras
+        if len(self._cameras) < 2:
+            raise ValueError("CropRowNav needs two cameras (front, rear) in NavConfig.robot.cameras")
+        front, rear = self._cameras[:2]
+        self._mirrored = rear == dataclasses.replace(front, x=-front.x, y=-front.y, yaw=front.yaw + math.pi)
         self._field_cache: dict[int, tuple] = {}
         # Row centreline segments of every robot's field, (N, rows, segments, 2), for the
         # geometric cameras; _rows is their prepared form, rebuilt lazily after resets.
@@ -337,14 +342,25 @@ class NavBatch:
         """(len(idx), 2) front and rear camera track errors from the geometry, px."""
         from fourws.perception import RowSegments, geometric_track_error
 
+        start, end = (self._row_start, self._row_end) if idx is None else (self._row_start[idx], self._row_end[idx])
+        poses = self.pose if idx is None else self.pose[idx]
+        n = len(poses)
+        if self._mirrored:
+            # The rear camera is the front one mounted mirror-wise: it sees what the
+            # front camera would see from the same spot with the heading turned by pi.
+            # One call for both halves the per-step cost.
+            poses = np.concatenate((poses, poses + np.array([0.0, 0.0, math.pi])))
+            start, end = np.concatenate((start, start)), np.concatenate((end, end))
         if idx is None:
             if self._rows is None:  # rebuilt only after a reset changed some robot's field
-                self._rows = RowSegments(start=self._row_start, end=self._row_end)
-            rows, poses = self._rows, self.pose
+                self._rows = RowSegments(start=start, end=end)
+            rows = self._rows
         else:
-            rows = RowSegments(start=self._row_start[idx], end=self._row_end[idx])
-            poses = self.pose[idx]
-        out = np.empty((len(poses), 2))
+            rows = RowSegments(start=start, end=end)
+        if self._mirrored:
+            err = geometric_track_error(rows, self._cameras[0], poses, self.detector)[0]
+            return np.stack((err[:n], err[n:]), axis=1)
+        out = np.empty((n, 2))
         for c, cam in enumerate(self._cameras[:2]):
             out[:, c] = geometric_track_error(rows, cam, poses, self.detector)[0]
         return out
