@@ -19,6 +19,7 @@ _COMMANDS: dict[str, tuple[str, ...]] = {
     "demo": ("fourws.demo", "run the shipped policy on the default field, print results, save a figure"),
     "eval": ("fourws.evaluation", "evaluate a policy with the paper's protocol (420 random episodes)"),
     "train": ("fourws.training", "train a policy with stable-baselines3 (needs the rl extra)"),
+    "ship": ("fourws.training", "copy a trained run into the package as a shipped policy", "ship"),
     "curves": ("fourws.experiments", "plot learning curves of training runs", "curves"),
     "track-row": ("fourws.experiments", "the paper's single curved row experiment", "track_row"),
     "compare-skid": ("fourws.experiments", "C path: 4WIS4WID against a PD skid-steer robot", "compare_skid"),

@@ -171,3 +171,34 @@ def run(args: argparse.Namespace) -> int:
                  progress_bar=not args.no_progress)
     print(f"saved {path}")
     return 0
+
+
+def ship(run_dir: str | Path, name: str, eval_results: str | Path | None = None) -> Path:
+    """Copy a run's model into the package as ``fourws/policies/NAME.zip`` with ``NAME.json``.
+
+    The JSON keeps the run's ``run.json`` (the seeded command that made it) and, if
+    given, the summary of a ``fourws eval`` of it, which the tests hold the policy to.
+    """
+    import shutil
+
+    run_dir = Path(run_dir)
+    load_policy(run_dir)  # refuse to ship something that does not load
+    target = Path(__file__).resolve().parent / "policies"
+    shutil.copyfile(run_dir / "model.zip", target / f"{name}.zip")
+    meta: dict[str, Any] = {"run": json.loads((run_dir / "run.json").read_text())}
+    if eval_results is not None:
+        meta["eval"] = json.loads(Path(eval_results).read_text())["summary"]
+    out = target / f"{name}.json"
+    out.write_text(json.dumps(meta, indent=2))
+    return out
+
+
+def add_ship_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", help="a `fourws train` run directory")
+    parser.add_argument("--name", required=True, help="policy name, e.g. ppo_croprownav")
+    parser.add_argument("--eval", default=None, help="results.json of a `fourws eval` of the run")
+
+
+def run_ship(args: argparse.Namespace) -> int:
+    print(f"wrote {ship(args.run_dir, args.name, args.eval)}")
+    return 0

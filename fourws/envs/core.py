@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from fourws.envs.config import NavConfig
 from fourws.field import Field, disc_touches_polygon, load_layout, sample_field
@@ -72,17 +73,9 @@ class Episode:
 
 def _point_on_row(field: Field, row: int, x: float) -> np.ndarray:
     """The point of row ``row``'s centreline at longitudinal position ``x`` (m)."""
-    import shapely
-
-    line = field.rows[row]
-    xmin, _, xmax, _ = line.bounds
-    cut = shapely.LineString([(x, field.bounds[1] - 1.0), (x, field.bounds[3] + 1.0)])
-    hit = line.intersection(cut)
-    if hit.is_empty:
-        p = line.interpolate(line.project(shapely.Point(x, field.row_y[row])))
-        return np.array([p.x, p.y])
-    c = hit.centroid
-    return np.array([c.x, c.y])
+    # Row centrelines run towards +x, so y is a function of x along them.
+    xy = shapely.get_coordinates(field.rows[row])
+    return np.array([x, np.interp(x, xy[:, 0], xy[:, 1])])
 
 
 def _row_x_range(field: Field, row: int) -> tuple[float, float]:
@@ -106,8 +99,6 @@ def sample_episode(
     its crop section, at least 1 m (Manhattan) from the start. ``grid`` is the
     field's planning grid, if the caller keeps one per field.
     """
-    import shapely
-
     if field is None:
         field = sample_field(load_layout(cfg.layout), rng)
     if grid is None:
