@@ -66,6 +66,10 @@ class SteeringMode(IntEnum):
     LATERAL = 2  #: every wheel at 90 deg, the robot moves sideways (paper eqs. 15-16)
 
 
+# Plain ints for the per-step paths: enum attribute look-ups cost microseconds each.
+_SYMMETRIC, _ZERO_TURN, _LATERAL = (int(m) for m in SteeringMode)
+
+
 @dataclass(frozen=True)
 class RobotGeometry:
     """Geometry of the 4WIS4WID robot (paper section "Robot Setup").
@@ -176,8 +180,8 @@ def body_twist(
     for name, arr in (("v_x", v_x), ("omega", omega), ("mode", mode_arr)):
         if arr.shape[0] not in (1, n):
             raise ValueError(f"{name} has {arr.shape[0]} entries, expected 1 or {n}")
-    symmetric = mode_arr == SteeringMode.SYMMETRIC
-    lateral = mode_arr == SteeringMode.LATERAL
+    symmetric = mode_arr == _SYMMETRIC
+    lateral = mode_arr == _LATERAL
     twist = np.empty((n, 3))
     twist[:, 0] = np.where(symmetric, v_x, 0.0)
     twist[:, 1] = np.where(lateral, omega * geometry.wheel_radius, 0.0)
@@ -200,8 +204,8 @@ def mode_rest_angles(
     mode_arr = np.atleast_1d(np.asarray(mode))
     rest = np.zeros((1, 4)) if previous is None else _wheel_array(previous, "previous")
     a = geometry.zero_turn_angle
-    rest = np.where((mode_arr == SteeringMode.ZERO_TURN)[:, None], np.array([a, -a, a, -a]), rest)
-    rest = np.where((mode_arr == SteeringMode.LATERAL)[:, None], math.pi / 2, rest)
+    rest = np.where((mode_arr == _ZERO_TURN)[:, None], np.array([a, -a, a, -a]), rest)
+    rest = np.where((mode_arr == _LATERAL)[:, None], math.pi / 2, rest)
     return rest
 
 

@@ -22,7 +22,7 @@ import shapely
 
 from fourws.envs.config import NavConfig
 from fourws.field import Field, disc_touches_polygon, load_layout, sample_field
-from fourws.kinematics import SteeringMode, _wheel_states, body_twist, mode_rest_angles
+from fourws.kinematics import _LATERAL, _SYMMETRIC, _ZERO_TURN, _wheel_states, body_twist, mode_rest_angles
 from fourws.planning import LaneGrid, Route, advance_waypoints, manhattan_distance, target_waypoint
 from fourws.robot import step as robot_step
 from fourws.robot import wheel_contact_points
@@ -32,8 +32,6 @@ __all__ = ["Episode", "NavBatch", "obs_layout", "obs_size", "sample_episode", "s
 #: Observations are positions divided by this (m) and clipped to [-1, 1].
 POSITION_SCALE = 5.0
 
-# Plain ints: enum attribute look-ups are measurable on the per-step path.
-_SYMMETRIC, _ZERO_TURN, _LATERAL = int(SteeringMode.SYMMETRIC), int(SteeringMode.ZERO_TURN), int(SteeringMode.LATERAL)
 
 # Spawns that fail (touching a plant, unplannable) are redrawn; this many tries is far
 # more than any shipped layout needs, and a layout that exhausts it is broken.
@@ -247,11 +245,10 @@ class NavBatch:
         self.episodes[i] = ep
         self._fit_arrays(ep)
         self.pose[i] = ep.start
-        heading_rest = mode_rest_angles(SteeringMode.SYMMETRIC, self.cfg.robot.geometry)
-        self.steer[i] = heading_rest[0]
-        self.cmd_angles[i] = heading_rest[0]
+        self.steer[i] = 0.0  # wheels straight, ready for symmetric 4WS
+        self.cmd_angles[i] = 0.0
         self.cmd_speeds[i] = 0.0
-        self.mode[i] = SteeringMode.SYMMETRIC
+        self.mode[i] = _SYMMETRIC
         self.prev_actions[i] = 0.0
         self.last_action[i] = 0.0
         k = ep.route.n_wp
