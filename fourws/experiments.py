@@ -58,8 +58,11 @@ def _smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.n
     return t[window - 1:], np.convolve(y, kernel, mode="valid")
 
 
-def learning_curves(run_dirs: list[str | Path], out: str | Path, window: int = 100) -> list[Path]:
-    """Plot mean episode reward and length against timesteps for several runs; returns the PNGs."""
+def learning_curves(run_dirs: list[str | Path], out: str | Path, window: int = 100, logx: bool = False) -> list[Path]:
+    """Plot mean episode reward and length against timesteps for several runs; returns the PNGs.
+
+    ``logx`` puts timesteps on a log scale, for runs of very different lengths.
+    """
     from matplotlib.figure import Figure
 
     from fourws.plotting import save_figure
@@ -73,6 +76,8 @@ def learning_curves(run_dirs: list[str | Path], out: str | Path, window: int = 1
         for run_dir, data in runs:
             ax.plot(*_smooth(data["timesteps"], data[key].astype(float), window), label=_label(run_dir))
         ax.set_xlabel("timesteps")
+        if logx:
+            ax.set_xscale("log")
         ax.set_ylabel(ylabel)
         ax.set_title(f"{ylabel} (rolling mean over {window} episodes)")
         ax.grid(alpha=0.3)
@@ -241,10 +246,11 @@ def add_curves_arguments(c: argparse.ArgumentParser) -> None:
     c.add_argument("runs", nargs="+", help="run directories written by `fourws train`")
     c.add_argument("--out", default="out/curves.png", help="figure prefix (_reward.png, _length.png)")
     c.add_argument("--window", type=int, default=100, help="rolling-mean window, episodes")
+    c.add_argument("--logx", action="store_true", help="log-scale timesteps (runs of very different lengths)")
 
 
 def run_curves(args: argparse.Namespace) -> int:
-    for p in learning_curves(args.runs, Path(args.out), args.window):
+    for p in learning_curves(args.runs, Path(args.out), args.window, args.logx):
         print(f"wrote {p}")
     return 0
 

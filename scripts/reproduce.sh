@@ -8,8 +8,8 @@ STAGE=${1:-all}   # train | eval | all
 if [ "$STAGE" != eval ]; then
   fourws train --algo ppo --timesteps 1000000 --seed 0 --out runs/ppo-seed0
   fourws train --algo a2c --timesteps 300000 --seed 0 --out runs/a2c-seed0
-  fourws train --algo sac --timesteps 100000 --seed 0 --out runs/sac-seed0
-  fourws train --algo td3 --timesteps 100000 --seed 0 --out runs/td3-seed0
+  fourws train --algo sac --timesteps 30000 --seed 0 --out runs/sac-seed0
+  fourws train --algo td3 --timesteps 30000 --seed 0 --out runs/td3-seed0
   fourws train --env fourws/RowTracking-v0 --algo ppo --timesteps 150000 --seed 0 --out runs/ppo-row-seed0
   fourws eval --policy runs/ppo-seed0 --episodes 420 --seed 10000 --out runs/ppo-seed0/eval
   fourws ship runs/ppo-seed0 --name ppo_croprownav --eval runs/ppo-seed0/eval/results.json
@@ -29,7 +29,7 @@ if [ "$STAGE" != train ]; then
   for algo in a2c sac td3; do
     $E --policy runs/$algo-seed0 --out runs/eval/$algo-potato-geometric
   done
-  fourws curves runs/ppo-seed0 runs/a2c-seed0 runs/sac-seed0 runs/td3-seed0 --out docs/img/curves.png
+  fourws curves runs/ppo-seed0 runs/a2c-seed0 runs/sac-seed0 runs/td3-seed0 --window 50 --logx --out docs/img/curves.png
   fourws track-row --iterations 500 --out docs/img/track_row.png
   fourws track-row --policy p --iterations 500 --out runs/eval/track_row_p.png
   fourws compare-skid --out docs/img/compare_skid.png
