@@ -6,7 +6,6 @@ figures include the resets they cause (a new field, spawn and route per episode)
 
 import time
 
-import numpy as np
 
 import fourws  # noqa: F401
 from fourws.controllers import WaypointPD

@@ -141,7 +141,7 @@ def test_far_from_waypoint_terminates_with_penalty():
 def test_truncation_after_max_steps_with_penalty():
     env = gym.make(NAV, max_steps=4)
     env.reset(seed=2)
-    for k in range(4):
+    for _k in range(4):
         _, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
     assert trunc and not term and info["r_goal"] == -100.0
     assert info["episode_metrics"]["steps"] == 4 and info["episode_metrics"]["time"] == pytest.approx(0.8)
