@@ -20,24 +20,20 @@ NAV = "fourws/CropRowNav-v0"
 ROW = "fourws/RowTracking-v0"
 
 
+@pytest.mark.parametrize("checker", ["gymnasium", "stable_baselines3"])
 @pytest.mark.parametrize("env_id", ENV_IDS)
-def test_gymnasium_env_checker_passes_without_warnings(env_id):
-    from gymnasium.utils.env_checker import check_env
+def test_env_checkers_pass_without_warnings(env_id, checker):
+    if checker == "gymnasium":
+        from gymnasium.utils.env_checker import check_env
 
-    env = gym.make(env_id).unwrapped
+        run_check = lambda env: check_env(env, skip_render_check=True)  # noqa: E731
+    else:
+        from stable_baselines3.common.env_checker import check_env
+
+        run_check = lambda env: check_env(env, warn=True)  # noqa: E731
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(env, skip_render_check=True)
-
-
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_sb3_env_checker_passes_without_warnings(env_id):
-    from stable_baselines3.common.env_checker import check_env
-
-    env = gym.make(env_id).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env, warn=True)
+        run_check(gym.make(env_id).unwrapped)
 
 
 def rollout(env, seed, actions):
