@@ -28,8 +28,8 @@ def _single(camera_mode: str, seconds: float) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def _vector(n: int, seconds: float, field_pool: int) -> float:
-    venv = CropRowNavVectorEnv(num_envs=n, field_pool=field_pool)
+def _vector(n: int, seconds: float, field_pool: int, episode_pool: int = 0) -> float:
+    venv = CropRowNavVectorEnv(num_envs=n, field_pool=field_pool, episode_pool=episode_pool)
     pd = WaypointPD(venv.config)
     obs, _ = venv.reset(seed=0)
     steps, t0 = 0, time.perf_counter()
@@ -50,4 +50,6 @@ def run(quick: bool = False) -> list[dict]:
          "target": ">= 1e6"},
         {"name": "vector env N=1024, field_pool=64", "value": _vector(1024, 2 * s, 64), "unit": "env-steps/s",
          "target": ">= 1e6"},
+        {"name": "vector env N=1024, field_pool=64, episode_pool=4096", "value": _vector(1024, 2 * s, 64, 4096),
+         "unit": "env-steps/s", "target": ">= 1e6"},
     ]

@@ -269,3 +269,22 @@ def test_sb3_batched_vec_env_reports_terminal_observation():
         assert info["terminal_observation"].shape == obs.shape[1:]
         assert info["TimeLimit.truncated"] is True
         assert info["episode_metrics"]["steps"] == 5
+
+
+def test_episode_pool_replays_pooled_episodes_and_is_seeded():
+    from fourws.envs.vector import CropRowNavVectorEnv
+
+    venv = CropRowNavVectorEnv(num_envs=4, episode_pool=3, max_steps=3)
+    starts = {tuple(ep.start) for ep in venv._batch.episode_pool}
+    assert len(starts) == 3
+    venv.reset(seed=0)
+    fresh = 0
+    for _ in range(7):  # max_steps=3: every robot restarts twice
+        venv.step(np.zeros((4, 1)))
+        b = venv._batch
+        for i in np.nonzero(b.steps == 0)[0]:
+            assert tuple(b.pose[i]) in starts
+            fresh += 1
+    assert fresh == 8
+    again = CropRowNavVectorEnv(num_envs=4, episode_pool=3)
+    assert [tuple(ep.start) for ep in again._batch.episode_pool] == [tuple(ep.start) for ep in venv._batch.episode_pool]

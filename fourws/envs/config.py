@@ -99,7 +99,11 @@ class NavConfig:
         field_pool: 0 samples a new field every episode (the paper's randomisation);
             k > 0 samples k fields once (from ``pool_seed``) and draws each episode's
             field from them, which makes resets much cheaper for fast training.
-        pool_seed: seed of the field pool.
+        episode_pool: 0 draws every episode afresh; k > 0 draws k complete episodes
+            (field, start, goal, route) once from ``pool_seed`` and starts each episode
+            as one of them, so a reset costs almost nothing (for the fastest training;
+            the agent then sees only those k episodes).
+        pool_seed: seed of the field and episode pools.
         robot: robot geometry, actuators and cameras.
         reward: weights of the reward terms.
         px_per_m: resolution of the top-down field image in image mode, px/m.
@@ -126,6 +130,7 @@ class NavConfig:
     action_history: int = 3
     spawn_heading_noise: float = 0.25
     field_pool: int = 0
+    episode_pool: int = 0
     pool_seed: int = 0
     robot: RobotConfig = field(default_factory=RobotConfig)
     reward: RewardWeights = field(default_factory=RewardWeights)
@@ -141,7 +146,7 @@ class NavConfig:
         )
         if self.waypoint_tolerance >= self.max_waypoint_distance:
             raise ValueError("NavConfig.waypoint_tolerance must be smaller than max_waypoint_distance")
-        for name in ("action_history", "field_pool", "pool_seed"):
+        for name in ("action_history", "field_pool", "episode_pool", "pool_seed"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"NavConfig.{name} must be a non-negative int, got {v!r}")

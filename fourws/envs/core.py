@@ -215,6 +215,7 @@ class NavBatch:
         if cfg.field_pool:
             pool_rng = np.random.default_rng(cfg.pool_seed)
             self.pool = [sample_field(self.layout, pool_rng) for _ in range(cfg.field_pool)]
+        self.episode_pool: list[Episode] = []
         self._cameras = cfg.robot.cameras
         if len(self._cameras) < 2:
             raise ValueError("CropRowNav needs two cameras (front, rear) in NavConfig.robot.cameras")
@@ -230,14 +231,23 @@ class NavBatch:
         # image mode swaps in its render + Hough pipeline. Called with robot indices.
         self.error_source = self._track_errors
         self._stale: list[int] = []  # robots whose new episode has no track error yet
+        if cfg.episode_pool:
+            pool_rng = np.random.default_rng([cfg.pool_seed, 1])
+            self.episode_pool = [self._draw_episode(pool_rng) for _ in range(cfg.episode_pool)]
 
     # --- episodes -------------------------------------------------------------------
 
-    def reset_index(self, i: int, rng: np.random.Generator) -> None:
-        """Start a new episode for robot ``i`` drawn from ``rng``."""
+    def _draw_episode(self, rng: np.random.Generator) -> Episode:
         field = self.pool[int(rng.integers(len(self.pool)))] if self.pool else sample_field(self.layout, rng)
         grid, _ = self._field_data(field)
-        self.start_episode(i, sample_episode(self.cfg, rng, field, grid))
+        return sample_episode(self.cfg, rng, field, grid)
+
+    def reset_index(self, i: int, rng: np.random.Generator) -> None:
+        """Start a new episode for robot ``i`` drawn from ``rng``."""
+        if self.episode_pool:
+            self.start_episode(i, self.episode_pool[int(rng.integers(len(self.episode_pool)))])
+        else:
+            self.start_episode(i, self._draw_episode(rng))
 
     def start_episode(self, i: int, ep: Episode) -> None:
         """Start robot ``i`` on a given episode (used by :meth:`reset_index` and scripted scenarios)."""
@@ -296,10 +306,12 @@ class NavBatch:
 
         key = id(field)
         if key not in self._field_cache:
-            # Keep the pool's fields and those of running episodes; drop finished ones.
-            live = {id(f) for f in self.pool} | {id(e.field) for e in self.episodes if e is not None}
-            for k in [k for k in self._field_cache if k not in live]:
-                del self._field_cache[k]
+            if len(self._field_cache) > 2 * (self.n + len(self.pool) + len(self.episode_pool)) + 16:
+                # Keep the pools' fields and those of running episodes; drop finished ones.
+                live = {id(f) for f in self.pool} | {
+                    id(e.field) for e in (*self.episodes, *self.episode_pool) if e is not None}
+                for k in [k for k in self._field_cache if k not in live]:
+                    del self._field_cache[k]
             self._field_cache[key] = (field, LaneGrid(field, self.cfg.lateral_clearance), prepare_rows(field.rows))
         return self._field_cache[key][1:]
 
