@@ -342,7 +342,6 @@ class NavBatch:
         """(len(idx), 2) front and rear camera track errors from the geometry, px."""
         from fourws.perception import RowSegments, geometric_track_error
 
-        start, end = (self._row_start, self._row_end) if idx is None else (self._row_start[idx], self._row_end[idx])
         poses = self.pose if idx is None else self.pose[idx]
         n = len(poses)
         if self._mirrored:
@@ -350,13 +349,16 @@ class NavBatch:
             # front camera would see from the same spot with the heading turned by pi.
             # One call for both halves the per-step cost.
             poses = np.concatenate((poses, poses + np.array([0.0, 0.0, math.pi])))
-            start, end = np.concatenate((start, start)), np.concatenate((end, end))
-        if idx is None:
-            if self._rows is None:  # rebuilt only after a reset changed some robot's field
-                self._rows = RowSegments(start=start, end=end)
-            rows = self._rows
+        if idx is None and self._rows is not None:
+            rows = self._rows  # rebuilt only after a reset changed some robot's field
         else:
+            start, end = (self._row_start, self._row_end) if idx is None else (self._row_start[idx],
+                                                                                 self._row_end[idx])
+            if self._mirrored:
+                start, end = np.concatenate((start, start)), np.concatenate((end, end))
             rows = RowSegments(start=start, end=end)
+            if idx is None:
+                self._rows = rows
         if self._mirrored:
             err = geometric_track_error(rows, self._cameras[0], poses, self.detector)[0]
             return np.stack((err[:n], err[n:]), axis=1)
@@ -386,7 +388,8 @@ class NavBatch:
 
         Returns:
             A dict of (N,) arrays: ``reward``, ``terminated``, ``truncated``,
-            ``success``, one ``r_<term>`` per reward term, and ``damage_new``.
+            ``success``, one ``r_<term>`` per reward term, ``damage_new`` (plants first
+            touched this step) and ``manhattan`` (to the current waypoint, m).
         """
         self.refresh()
         cfg = self.cfg
@@ -468,24 +471,27 @@ class NavBatch:
                    damage_new=new_damage, manhattan=md)
         return out
 
-    def observe(self) -> np.ndarray:
-        """(N, obs_size) float32 observations in [-1, 1] (layout: :func:`obs_layout`)."""
+    def observe(self, idx: np.ndarray | None = None) -> np.ndarray:
+        """(N, obs_size) float32 observations in [-1, 1] (layout: :func:`obs_layout`),
+        or only those of robots ``idx``."""
         self.refresh()
         cfg = self.cfg
-        target = target_waypoint(self.wps, self.n_wp, self.wp_idx)
-        md = manhattan_distance(self.pose[:, :2], target)
+        k = slice(None) if idx is None else idx
+        pose = self.pose[k]
+        target = target_waypoint(self.wps[k], self.n_wp[k], self.wp_idx[k])
+        md = manhattan_distance(pose[:, :2], target)
         parts = [
-            (self.pose[:, :2] - self.centre) / POSITION_SCALE,
-            np.cos(self.pose[:, 2:3]),
-            np.sin(self.pose[:, 2:3]),
-            _to_body(self.pose, self.goal) / POSITION_SCALE,
-            self.track_error / self.default_error,
-            self.prev_actions,
-            _to_body(self.pose, target) / cfg.max_waypoint_distance,
+            (pose[:, :2] - self.centre[k]) / POSITION_SCALE,
+            np.cos(pose[:, 2:3]),
+            np.sin(pose[:, 2:3]),
+            _to_body(pose, self.goal[k]) / POSITION_SCALE,
+            self.track_error[k] / self.default_error,
+            self.prev_actions[k],
+            _to_body(pose, target) / cfg.max_waypoint_distance,
             (md / cfg.max_waypoint_distance)[:, None],
-            self.cmd_angles / (math.pi / 2),
-            self.cmd_speeds / self.max_wheel_speed,
-            (self.mode[:, None] == np.arange(3)).astype(np.float64),
+            self.cmd_angles[k] / (math.pi / 2),
+            self.cmd_speeds[k] / self.max_wheel_speed,
+            (self.mode[k, None] == np.arange(3)).astype(np.float64),
         ]
         return np.clip(np.concatenate(parts, axis=1), -1.0, 1.0).astype(np.float32)
 

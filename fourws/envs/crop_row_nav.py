@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from fourws.camera import Photometric
 from fourws.envs.config import NavConfig, make_config
 from fourws.envs.core import NavBatch, obs_size
 
@@ -78,7 +79,7 @@ class CropRowNavEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (obs_size(self.config),), np.float32)
         self._topdown_cache: dict[int, Any] = {}
-        self._frames: dict[str, np.ndarray] = {}
+        self._photometric = Photometric() if self.config.photometric else None
         self._path: list[np.ndarray] = []
         self._renderer = None
         self._window = None
@@ -97,16 +98,15 @@ class CropRowNavEnv(gym.Env):
         return self._topdown_cache[key][1]
 
     def _image_errors(self, idx: np.ndarray | None = None) -> np.ndarray:
-        from fourws.camera import Photometric
+        # NavBatch.error_source for image mode; ``idx`` is always robot 0 here.
         from fourws.perception import render_and_detect
 
         topdown = self._topdown()
         pose = self._batch.pose[0]
-        photometric = Photometric() if self.config.photometric else None
         out = np.empty((1, 2))
         for c, cam in enumerate(self.config.robot.cameras[:2]):
             det = render_and_detect(topdown, cam, pose, self._batch.detector, rng=self.np_random,
-                                    photometric=photometric)
+                                    photometric=self._photometric)
             out[0, c] = det.error
         return out
 
@@ -129,7 +129,6 @@ class CropRowNavEnv(gym.Env):
         out = self._batch.step(check_actions(action, 1))
         b = self._batch
         self._path.append(b.pose[0, :2].copy())
-        self._frames = {}
         terminated, truncated = bool(out["terminated"][0]), bool(out["truncated"][0])
         info: dict[str, Any] = {k: float(v[0]) for k, v in out.items() if k.startswith("r_")}
         info.update(
@@ -154,10 +153,8 @@ class CropRowNavEnv(gym.Env):
 
         if self._renderer is None or self._renderer.field is not self._batch.episodes[0].field:
             self._renderer = TopDownRenderer(self._batch.episodes[0].field, self.config.robot.geometry)
-        if not self._frames:
-            self._frames = self._camera_frames()
         b = self._batch
-        frame = self._renderer.draw(b.pose[0], b.steer[0], np.array(self._path), self._frames,
+        frame = self._renderer.draw(b.pose[0], b.steer[0], np.array(self._path), self._camera_frames(),
                                     waypoints=b.wps[0, b.wp_idx[0]: b.n_wp[0]], goal=b.goal[0])
         if self.render_mode == "human":
             self._show(frame)

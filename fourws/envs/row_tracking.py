@@ -8,6 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from fourws.camera import Photometric
 from fourws.envs.config import RowTrackingConfig, make_config
 from fourws.envs.crop_row_nav import check_actions
 from fourws.field import load_layout, sample_field
@@ -68,6 +69,7 @@ class RowTrackingEnv(gym.Env):
 
         self.detector = DetectorConfig()
         self.camera = self.config.robot.cameras[0]
+        self._photometric = Photometric() if self.config.photometric else None
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (13,), np.float32)
         self.field = None
@@ -80,13 +82,8 @@ class RowTrackingEnv(gym.Env):
         from fourws.perception import geometric_track_error, render_and_detect
 
         if self.config.camera_mode == "image":
-            photometric = None
-            if self.config.photometric:
-                from fourws.camera import Photometric
-
-                photometric = Photometric()
             det = render_and_detect(self._topdown, self.camera, self.pose[0], self.detector,
-                                    rng=self.np_random, photometric=photometric)
+                                    rng=self.np_random, photometric=self._photometric)
             if not det.detected:
                 return 0.0, False
             return float(det.centre[0] - self.detector.centre_u), True

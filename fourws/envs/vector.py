@@ -26,9 +26,6 @@ from fourws.envs.crop_row_nav import check_actions
 
 __all__ = ["CropRowNavVectorEnv"]
 
-_METRIC_KEYS = ("success", "distance_travelled", "manhattan_distance", "time", "steps", "plants_damaged",
-                "mean_track_error")
-
 
 class CropRowNavVectorEnv(VectorEnv):
     """N ``CropRowNav-v0`` robots in one batch (see the module docstring)."""
@@ -84,11 +81,11 @@ class CropRowNavVectorEnv(VectorEnv):
             mask[ended] = True
             metrics = {k: np.zeros(self.num_envs, dtype=type(v)) for k, v in b.episode_metrics(0).items()}
             for i in ended:
-                final_obs[i] = obs[i]
+                final_obs[i] = obs[i].copy()
                 for k, v in b.episode_metrics(int(i)).items():
                     metrics[k][i] = v
                 b.reset_index(int(i), self._rngs[i])
-            obs = b.observe()
+            obs[ended] = b.observe(ended)  # the first observations of the new episodes
             infos["final_obs"], infos["_final_obs"] = final_obs, mask
             infos["final_info"] = {"episode_metrics": metrics, "_episode_metrics": mask}
             infos["_final_info"] = mask
