@@ -153,7 +153,8 @@ def evaluate(
         obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(active, group)])
         if reset_policy is not None:
             reset_policy()
-        trails = [[_position(env)] for env in active]
+        keep = [i < keep_paths for i in group]
+        trails = [[_position(env)] if k else [] for env, k in zip(active, keep)]
         running = np.ones(len(group), dtype=bool)
         while running.any():
             actions = np.asarray(policy(obs), dtype=np.float32).reshape(len(group), -1)
@@ -162,12 +163,13 @@ def evaluate(
                     continue
                 o, _, term, trunc, info = env.step(actions[j])
                 obs[j] = o
-                trails[j].append(_position(env))
+                if keep[j]:
+                    trails[j].append(_position(env))
                 if term or trunc:
                     running[j] = False
                     results[group[j]] = {"episode": group[j], "seed": seed + group[j], **info["episode_metrics"]}
-        for j, i in enumerate(group):
-            if i < keep_paths:
+        for j in range(len(group)):
+            if keep[j]:
                 path = np.array(trails[j])
                 kept["paths"].append(path)
                 kept["fields"].append(active[j].field if hasattr(active[j], "field") else active[j]._batch.episodes[0].field)

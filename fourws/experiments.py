@@ -90,7 +90,11 @@ def learning_curves(run_dirs: list[str | Path], out: str | Path, window: int = 1
 
 
 def track_row(policy: Any, iterations: int = 500, seed: int = 30_000, env_kwargs: dict | None = None):
-    """Run ``RowTracking-v0`` ``iterations`` times; returns (summary, first episode's errors and path)."""
+    """Run ``RowTracking-v0`` ``iterations`` times; returns the summary and the EvalResult.
+
+    Path length and time are means over successful iterations; the track error's mean
+    and standard deviation are taken within each iteration and averaged over all.
+    """
     from fourws.evaluation import evaluate
 
     result = evaluate(policy, iterations, seed, env_id="fourws/RowTracking-v0", env_kwargs=env_kwargs,
