@@ -140,6 +140,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out"), help="output directory")
     parser.add_argument("--layout", default="potato", help="layout name or TOML path")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sampled field")
+    parser.add_argument("--quick", action="store_true", help="lower-resolution figures")
     args = parser.parse_args()
 
     rng = np.random.default_rng(args.seed)
@@ -153,11 +154,12 @@ def main() -> None:
         error, seen = geometric_track_error(field.rows, cam, pose[None], cfg)
         print(f"{name:5s} camera: image error {det.error:6.1f} px (detected {det.detected}), "
               f"geometric {error[0]:6.1f} px (detected {bool(seen[0])})")
+    dpi = 70 if args.quick else 130
     front_error = geometric_track_error(field.rows, cameras[0], pose[None], cfg)[0][0]
     out1 = save_figure(pipeline_figure(render_camera(topdown, cameras[0], pose), cfg, front_error),
-                       args.out / "perception_pipeline.png")
-    out2 = save_figure(footprints_figure(field, topdown, pose, cameras, cfg), args.out / "camera_footprints.png")
-    print(f"wrote {out1} and {out2}")
+                       args.out / "perception_pipeline.png", dpi=dpi)
+    out2 = save_figure(footprints_figure(field, topdown, pose, cameras, cfg), args.out / "camera_footprints.png", dpi=dpi)
+    print(f"wrote {out1}\nwrote {out2}")
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/plan_waypoints.png"))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="lower-resolution figure")
     args = parser.parse_args()
 
     from matplotlib.figure import Figure
@@ -64,7 +65,7 @@ def main() -> None:
     ax.text(0.01, 0.01, "circles: along a lane, squares: sideways; triangle: start, red: goal",
             transform=ax.transAxes, fontsize=7)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=130)
+    fig.savefig(args.out, dpi=70 if args.quick else 130)
     print(f"wrote {args.out}")
 
 

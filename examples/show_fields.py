@@ -20,6 +20,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/fields.png"), help="output PNG")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sampled fields")
+    parser.add_argument("--quick", action="store_true", help="lower-resolution figure")
     args = parser.parse_args()
 
     names = list_layouts()
@@ -40,7 +41,7 @@ def main() -> None:
         axes[f"{name}:img"].set_title(f"{name}: top-down image, 100 px/m")
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=110)
+    fig.savefig(args.out, dpi=60 if args.quick else 110)
     print(f"wrote {args.out}")
 
 

@@ -24,6 +24,9 @@ _COMMANDS: dict[str, tuple[str, ...]] = {
     "track-row": ("fourws.experiments", "the paper's single curved row experiment", "track_row"),
     "compare-skid": ("fourws.experiments", "C path: 4WIS4WID against a PD skid-steer robot", "compare_skid"),
     "bench": ("fourws.benchmark", "run the performance benchmarks and print a table"),
+    "sweep": ("fourws.sweep", "train every (algorithm, seed) as a Ray Tune trial (needs the distributed extra)"),
+    "export": ("fourws.export", "export a trained policy to ONNX for deployment (needs the export extra)"),
+    "teleop": ("fourws.teleop", "drive the robot from the keyboard in a window"),
 }
 
 

@@ -27,9 +27,9 @@ __all__ = ["SkidSteerPD", "WaypointPD", "obs_slices"]
 def obs_slices(cfg: NavConfig) -> dict[str, slice]:
     """Name -> slice of each block of the ``CropRowNav-v0`` observation."""
     out, i = {}, 0
-    for name, size, _ in obs_layout(cfg):
-        out[name] = slice(i, i + size)
-        i += size
+    for block in obs_layout(cfg):
+        out[block.name] = slice(i, i + block.size)
+        i += block.size
     return out
 
 
@@ -51,7 +51,8 @@ class WaypointPD:
 
     Args:
         config: the environment's configuration (observation layout, scales, dt).
-        kp: bearing gain, (rad/s) / rad; kd: derivative gain, (rad/s) / (rad/s).
+        kp: bearing gain, (rad/s) / rad.
+        kd: derivative gain, (rad/s) / (rad/s).
         settle_steps: steps to close a zero-turn or lateral error.
     """
 

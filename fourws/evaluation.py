@@ -43,8 +43,9 @@ def make_policy(spec: str, config: Any = None) -> tuple[Policy, Callable[[], Non
     """A batched policy ``obs (N, D) -> actions (N, 1)`` and its per-episode reset.
 
     ``spec``: ``"default"`` (the shipped PPO policy), a path to a saved model or run
-    directory, ``"pd"`` (the classical :class:`fourws.controllers.WaypointPD`), or
-    ``"random"`` (uniform actions, seeded).
+    directory, a policy exported by ``fourws export`` (``.onnx``, run with onnxruntime),
+    ``"pd"`` (the classical :class:`fourws.controllers.WaypointPD`), or ``"random"``
+    (uniform actions, seeded).
     """
     if spec == "pd":
         from fourws.controllers import WaypointPD
@@ -54,6 +55,10 @@ def make_policy(spec: str, config: Any = None) -> tuple[Policy, Callable[[], Non
     if spec == "random":
         rng = np.random.default_rng(0)
         return (lambda obs: rng.uniform(-1, 1, (len(obs), 1)).astype(np.float32)), (lambda: None)
+    if spec.endswith(".onnx"):
+        from fourws.onnx_policy import OnnxPolicy
+
+        return OnnxPolicy(spec), (lambda: None)
     from fourws.training import load_policy
 
     model = load_policy(shipped_policy_path() if spec == "default" else spec)
@@ -187,7 +192,8 @@ def _position(env: Any) -> np.ndarray:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", default="default", help="'default' (shipped PPO), a model path, 'pd' or 'random'")
+    parser.add_argument("--policy", default="default",
+                        help="'default' (shipped PPO), a model path, an exported .onnx, 'pd' or 'random'")
     parser.add_argument("--episodes", type=int, default=420)
     parser.add_argument("--seed", type=int, default=10_000, help="seed of the first episode (training uses < 10000)")
     parser.add_argument("--layout", default=None, help="field layout (default: potato)")

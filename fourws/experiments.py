@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["c_path", "compare_skid", "learning_curves", "read_monitor", "track_row"]
+__all__ = ["c_path", "compare_skid", "learning_curves", "read_monitor", "smooth", "track_row"]
 
 
 # --- learning curves -----------------------------------------------------------------
@@ -52,7 +52,8 @@ def _label(run_dir: Path) -> str:
     return run_dir.name
 
 
-def _smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+def smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rolling mean of ``y`` over ``window`` episodes, with the ``t`` at each window's end."""
     window = max(1, min(window, len(y)))
     kernel = np.ones(window) / window
     return t[window - 1:], np.convolve(y, kernel, mode="valid")
@@ -74,7 +75,7 @@ def learning_curves(run_dirs: list[str | Path], out: str | Path, window: int = 1
         fig = Figure(figsize=(6.5, 4))
         ax = fig.add_subplot()
         for run_dir, data in runs:
-            ax.plot(*_smooth(data["timesteps"], data[key].astype(float), window), label=_label(run_dir))
+            ax.plot(*smooth(data["timesteps"], data[key].astype(float), window), label=_label(run_dir))
         ax.set_xlabel("timesteps")
         if logx:
             ax.set_xscale("log")

@@ -4,17 +4,18 @@ Conventions (also in docs/kinematics.md; tests in tests/test_kinematics.py check
 -------------------------------------------------------------------------------------
 * Body frame: x forward, y to the left, z up; the origin is the robot's centroid.
 * Angular velocity ``omega`` is positive counter-clockwise seen from above (about +z).
-* Wheels, numbered as in the paper and indexed 0..3 in every array::
+* Wheels, numbered as in the paper and indexed 0..3 in every array:
 
         wheel 2 (FL)  +-----+  wheel 1 (FR)        front (+x)
                       |  ^  |                         ^
         wheel 3 (RL)  +-----+  wheel 4 (RR)    left (+y) <-
 
-  The numbering follows from the paper's equations 1-8: wheel 1 has the longitudinal
-  velocity ``v_x + omega t / 2`` and steering angle ``arctan(omega l / (omega t + 2 v_x))``.
-  The rigid-body identity ``v_wheel = v_body + omega x r_wheel`` gives
-  ``v_x - omega * r_y`` along x and ``omega * r_x`` along y, so wheel 1 sits at
-  ``r = (+l/2, -t/2)``: front right. Wheels 2, 3, 4 are front left, rear left, rear right.
+    The numbering follows from the paper's equations 1-8: wheel 1 has the longitudinal
+    velocity ``v_x + omega t / 2`` and steering angle ``arctan(omega l / (omega t + 2 v_x))``.
+    The rigid-body identity ``v_wheel = v_body + omega x r_wheel`` gives
+    ``v_x - omega * r_y`` along x and ``omega * r_x`` along y, so wheel 1 sits at
+    ``r = (+l/2, -t/2)``: front right. Wheels 2, 3, 4 are front left, rear left, rear right.
+
 * Steering angle ``delta``: the angle of the wheel's rolling direction from body +x,
   positive counter-clockwise, kept in ``(-pi/2, pi/2]``. A wheel whose velocity points
   backwards is steered to the opposite direction and spun backwards, so the

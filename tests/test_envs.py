@@ -179,7 +179,7 @@ def test_observation_layout_matches_space_and_bounds():
     cfg = NavConfig(action_history=5)
     env = gym.make(NAV, config=cfg)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (sum(s for _, s, _ in obs_layout(cfg)),) == env.observation_space.shape
+    assert obs.shape == (sum(b.size for b in obs_layout(cfg)),) == env.observation_space.shape
     for _ in range(30):
         obs, *_ = env.step(env.action_space.sample())
         assert obs.dtype == np.float32 and env.observation_space.contains(obs)

@@ -1,12 +1,33 @@
-"""Examples not covered elsewhere run headless and write what they promise."""
+"""Every example runs headless with ``--quick`` and writes exactly the files it says it writes."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import cv2
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted(p.name for p in (ROOT / "examples").glob("*.py"))
+
+
+@pytest.mark.parametrize("script", EXAMPLES)
+def test_example_runs_quick_and_writes_what_it_announces(tmp_path, script):
+    # Run from an empty folder so that every file the script creates can be found.
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / script), "--quick"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert out.returncode == 0, out.stderr
+    announced = {(tmp_path / line.removeprefix("wrote ").strip()).resolve()
+                 for line in out.stdout.splitlines() if line.startswith("wrote ")}
+    created = {p.resolve() for p in tmp_path.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    assert created == announced
+    for path in announced:
+        if path.suffix == ".png":
+            image = cv2.imread(str(path))
+            assert image is not None and min(image.shape[:2]) >= 100 and image.std() > 10, path
+        else:
+            assert path.stat().st_size > 0, path
 
 
 def run(script: str, *args: str) -> str:

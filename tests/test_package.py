@@ -15,6 +15,16 @@ def test_import_loads_no_torch_sb3_or_pyplot_and_registers_envs():
     assert out[1:] == ["[]", "True"]
 
 
+def test_command_line_and_deployment_runtime_load_nothing_heavy():
+    # `fourws --help` imports every command module; the heavy libraries load only when a
+    # command that needs them runs, and the ONNX runtime module loads onnxruntime lazily.
+    heavy = ("torch", "stable_baselines3", "ray", "onnx", "onnxruntime", "onnxscript", "matplotlib.pyplot")
+    code = ("import sys; from fourws.cli import build_parser; import fourws.onnx_policy; build_parser(); "
+            f"print([m for m in {heavy!r} if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 def test_console_script_version():
     out = subprocess.run([sys.executable, "-m", "fourws", "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == f"fourws {fourws.__version__}"

@@ -7,7 +7,7 @@
   (:class:`fourws.envs.row_tracking.RowTrackingEnv`).
 
 Entry points are strings, so worker processes (SubprocVecEnv, Ray) that import only
-gymnasium can build the environments: ``gymnasium.make("fourws.envs:CropRowNav-v0")``
+gymnasium can build the environments: ``gymnasium.make("fourws.envs:fourws/CropRowNav-v0")``
 imports this module, which registers them, as does ``import fourws``.
 """
 

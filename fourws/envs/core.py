@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -27,7 +28,8 @@ from fourws.planning import LaneGrid, Route, advance_waypoints, manhattan_distan
 from fourws.robot import step as robot_step
 from fourws.robot import wheel_contact_points
 
-__all__ = ["Episode", "NavBatch", "obs_layout", "obs_size", "sample_episode", "steering_rule"]
+__all__ = ["Episode", "NavBatch", "ObsBlock", "max_wheel_speed", "obs_layout", "obs_size", "sample_episode",
+           "steering_rule"]
 
 #: Observations are positions divided by this (m) and clipped to [-1, 1].
 POSITION_SCALE = 5.0
@@ -38,25 +40,54 @@ POSITION_SCALE = 5.0
 _MAX_SPAWN_TRIES = 200
 
 
-def obs_layout(cfg: NavConfig) -> list[tuple[str, int, str]]:
-    """(name, size, meaning and scaling) of each observation block, in order."""
+class ObsBlock(NamedTuple):
+    """One block of a flat observation vector.
+
+    Its entries are ``clip(quantity / scale, -1, 1)`` with the quantity in ``unit``;
+    ``scale`` and ``unit`` are None where the entries are not a scaled physical
+    quantity (cos/sin, one-hot, flags, actions).
+    """
+
+    name: str
+    size: int
+    meaning: str
+    scale: float | None = None
+    unit: str | None = None
+
+
+def max_wheel_speed(cfg: NavConfig) -> float:
+    """The largest wheel speed (rad/s) any action can command under ``cfg``; scales the observation."""
+    g = cfg.robot.geometry
+    # Written as the shipped policy was trained with, so the scaling is bit-identical.
+    fwd = cfg.forward_speed + cfg.omega_symmetric * math.hypot(g.track, g.wheelbase) / 2
+    turn = cfg.omega_other * math.hypot(g.track, g.wheelbase) / 2
+    return max(fwd, turn) / g.wheel_radius + cfg.omega_other
+
+
+def obs_layout(cfg: NavConfig) -> list[ObsBlock]:
+    """The blocks of the ``CropRowNav-v0`` observation, in order."""
+    from fourws.perception import DetectorConfig
+
+    e = float(DetectorConfig().default_error)
+    d = cfg.max_waypoint_distance
     return [
-        ("robot_xy", 2, f"robot position relative to the field centre, m / {POSITION_SCALE}"),
-        ("robot_heading", 2, "cos psi, sin psi of the robot heading"),
-        ("goal_body", 2, f"goal position in the robot body frame, m / {POSITION_SCALE}"),
-        ("track_error", 2, "front and rear camera track error, px / default error (120 px)"),
-        ("prev_actions", cfg.action_history, "previous actions, newest first, in [-1, 1]"),
-        ("waypoint_body", 2, "current waypoint in the body frame, m / max_waypoint_distance"),
-        ("waypoint_manhattan", 1, "Manhattan distance to the waypoint, m / max_waypoint_distance"),
-        ("steer", 4, "commanded steering angles, rad / (pi/2)"),
-        ("wheel_speed", 4, "commanded wheel speeds, rad/s / max wheel speed"),
-        ("mode", 3, "steering configuration one-hot: symmetric, zero turn, lateral"),
+        ObsBlock("robot_xy", 2, f"robot position relative to the field centre, m / {POSITION_SCALE}",
+                 POSITION_SCALE, "m"),
+        ObsBlock("robot_heading", 2, "cos psi, sin psi of the robot heading"),
+        ObsBlock("goal_body", 2, f"goal position in the robot body frame, m / {POSITION_SCALE}", POSITION_SCALE, "m"),
+        ObsBlock("track_error", 2, f"front and rear camera track error, px / default error ({e:g} px)", e, "px"),
+        ObsBlock("prev_actions", cfg.action_history, "previous actions, newest first, in [-1, 1]"),
+        ObsBlock("waypoint_body", 2, "current waypoint in the body frame, m / max_waypoint_distance", d, "m"),
+        ObsBlock("waypoint_manhattan", 1, "Manhattan distance to the waypoint, m / max_waypoint_distance", d, "m"),
+        ObsBlock("steer", 4, "commanded steering angles, rad / (pi/2)", math.pi / 2, "rad"),
+        ObsBlock("wheel_speed", 4, "commanded wheel speeds, rad/s / max wheel speed", max_wheel_speed(cfg), "rad/s"),
+        ObsBlock("mode", 3, "steering configuration one-hot: symmetric, zero turn, lateral"),
     ]
 
 
 def obs_size(cfg: NavConfig) -> int:
     """Length of the flat observation vector for ``cfg``."""
-    return sum(size for _, size, _ in obs_layout(cfg))
+    return sum(block.size for block in obs_layout(cfg))
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,10 +236,7 @@ class NavBatch:
         self.plant_radius = np.zeros((n, 1))
         self.damaged = np.zeros((n, 1), dtype=bool)
         self.reward_sums = {k: np.zeros(n) for k in ("dist", "ctrl", "cam", "wp", "goal", "time", "damage")}
-        # The largest wheel speed any command can ask for, for observation scaling.
-        fwd = cfg.forward_speed + cfg.omega_symmetric * math.hypot(g.track, g.wheelbase) / 2
-        turn = cfg.omega_other * math.hypot(g.track, g.wheelbase) / 2
-        self.max_wheel_speed = max(fwd, turn) / g.wheel_radius + cfg.omega_other
+        self.max_wheel_speed = max_wheel_speed(cfg)
         self._half_diagonal = math.hypot(g.track, g.wheelbase) / 2
         self.pool: list[Field] = []
         self.layout = load_layout(cfg.layout)

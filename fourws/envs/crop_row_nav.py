@@ -41,13 +41,11 @@ class CropRowNavEnv(gym.Env):
     steering configuration is chosen by the paper's rule from the orientation towards
     the current waypoint (:func:`fourws.envs.core.steering_rule`); the action then means
 
-    ============== ======================= =========================================
-    configuration  v_x                     action +-1 means
-    ============== ======================= =========================================
-    symmetric 4WS  +-v_x * speed_scale     yaw rate +-omega_symmetric rad/s
-    zero turn      0                       yaw rate +-omega_other rad/s
-    lateral        0                       wheel speed +-omega_other rad/s (v_y = omega R)
-    ============== ======================= =========================================
+    | configuration | v_x                   | action +-1 means                                |
+    |---------------|-----------------------|-------------------------------------------------|
+    | symmetric 4WS | +-v_x * speed_scale   | yaw rate +-omega_symmetric rad/s                |
+    | zero turn     | 0                     | yaw rate +-omega_other rad/s                    |
+    | lateral       | 0                     | wheel speed +-omega_other rad/s (v_y = omega R) |
 
     Out-of-range actions are clipped to [-1, 1]; NaN or a wrong shape raises ValueError.
 

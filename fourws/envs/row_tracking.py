@@ -10,14 +10,32 @@ import numpy as np
 
 from fourws.camera import Photometric
 from fourws.envs.config import RowTrackingConfig, make_config
+from fourws.envs.core import ObsBlock
 from fourws.envs.crop_row_nav import check_actions
 from fourws.field import load_layout, sample_field
 from fourws.kinematics import SteeringMode, inverse_kinematics
 from fourws.robot import step as robot_step
 
-__all__ = ["RowTrackingEnv"]
+__all__ = ["RowTrackingEnv", "obs_layout"]
 
 _HISTORY = 3
+
+
+def obs_layout(cfg: RowTrackingConfig) -> list[ObsBlock]:
+    """The blocks of the ``RowTracking-v0`` observation, in order (the table of :class:`RowTrackingEnv`)."""
+    from fourws.perception import DetectorConfig
+
+    e = float(DetectorConfig().default_error)
+    return [
+        ObsBlock("row_offset", 1, f"signed offset of the detected row centre from the image centre, px / {e:g} "
+                                  "(0 when nothing is detected)", e, "px"),
+        ObsBlock("row_detected", 1, "1 if the front camera detects a row, else 0"),
+        ObsBlock("prev_row_offsets", _HISTORY, f"the previous offsets, newest first, px / {e:g}", e, "px"),
+        ObsBlock("prev_actions", _HISTORY, "previous actions, newest first, in [-1, 1]"),
+        ObsBlock("steer", 4, "commanded steering angles, rad / (pi/2)", math.pi / 2, "rad"),
+        ObsBlock("goal_remaining", 1, "remaining distance to the goal along the row direction, m / start_distance",
+                 cfg.start_distance, "m"),
+    ]
 
 
 class RowTrackingEnv(gym.Env):
@@ -32,17 +50,14 @@ class RowTrackingEnv(gym.Env):
 
     **Observation** ``Box(-1, 1, (13,), float32)``:
 
-    ===== ================================================================ =========
-    index meaning                                                          scaling
-    ===== ================================================================ =========
-    0     signed offset of the detected row centre from the image centre,   / 120 px
-          px (0 when nothing is detected)
-    1     1 if a row is detected, else 0
-    2-4   the previous three signed offsets, newest first                  / 120 px
-    5-7   the previous three actions, newest first                         as is
-    8-11  commanded steering angles                                        / (pi/2)
-    12    remaining distance to the goal along the row direction           / start_distance
-    ===== ================================================================ =========
+    | index | meaning                                                                        | scaling          |
+    |-------|--------------------------------------------------------------------------------|------------------|
+    | 0     | signed offset of the detected row centre from the image centre, px (0 if none) | / 120 px         |
+    | 1     | 1 if a row is detected, else 0                                                 |                  |
+    | 2-4   | the previous three signed offsets, newest first                                | / 120 px         |
+    | 5-7   | the previous three actions, newest first                                       | as is            |
+    | 8-11  | commanded steering angles                                                      | / (pi/2)         |
+    | 12    | remaining distance to the goal along the row direction                         | / start_distance |
 
     **Reward** +1 when the track error is below ``cam_error_threshold`` (40 px), -1 per
     step, +10 when the goal is reached (the paper's terms).
@@ -71,7 +86,8 @@ class RowTrackingEnv(gym.Env):
         self.camera = self.config.robot.cameras[0]
         self._photometric = Photometric() if self.config.photometric else None
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (13,), np.float32)
+        size = sum(block.size for block in obs_layout(self.config))
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (size,), np.float32)
         self.field = None
         self._renderer = None
 

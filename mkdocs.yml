@@ -1,0 +1,115 @@
+# Documentation site: `mkdocs build --strict` (CI) or `mkdocs serve` (locally), with the
+# `docs` extra installed. Every page is written to read well on GitHub too, so links stay
+# inside docs/ (a file elsewhere in the repository is named as `code`, not linked).
+# No `!!python/...` tags here: tests/test_docs.py reads this file with yaml.safe_load.
+site_name: fourws
+site_description: Fast crop-row navigation simulator and RL toolkit for four-wheel-steering field robots
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: mkdocs
+  navigation_depth: 3
+
+nav:
+  - Home: index.md
+  - Getting started:
+      - Installation: installation.md
+      - Quickstart: quickstart.md
+  - Concepts:
+      - Kinematics: kinematics.md
+      - Crop fields: fields.md
+      - Cameras and perception: perception.md
+      - Waypoint planning: planning.md
+      - Environments: environments.md
+  - Guides:
+      - Sweeps (Ray Tune): sweeps.md
+      - Deployment (ONNX): deployment.md
+      - Teleoperation: teleop.md
+  - Results:
+      - Reproducing the paper: results.md
+      - How to reproduce: reproduce.md
+      - Benchmarks: benchmarks.md
+  - API reference:
+      - Overview: api/index.md
+      - fourws.kinematics: api/kinematics.md
+      - fourws.robot: api/robot.md
+      - fourws.field: api/field.md
+      - fourws.camera: api/camera.md
+      - fourws.perception: api/perception.md
+      - fourws.planning: api/planning.md
+      - fourws.envs:
+          - fourws.envs: api/envs/index.md
+          - fourws.envs.config: api/envs/config.md
+          - fourws.envs.core: api/envs/core.md
+          - fourws.envs.crop_row_nav: api/envs/crop_row_nav.md
+          - fourws.envs.vector: api/envs/vector.md
+          - fourws.envs.row_tracking: api/envs/row_tracking.md
+          - fourws.envs.sb3: api/envs/sb3.md
+          - fourws.envs.render: api/envs/render.md
+      - fourws.controllers: api/controllers.md
+      - fourws.training: api/training.md
+      - fourws.evaluation: api/evaluation.md
+      - fourws.experiments: api/experiments.md
+      - fourws.plotting: api/plotting.md
+      - fourws.benchmark: api/benchmark.md
+      - fourws.sweep: api/sweep.md
+      - fourws.export: api/export.md
+      - fourws.onnx_policy: api/onnx_policy.md
+      - fourws.teleop: api/teleop.md
+
+# Broken links, missing nav entries and unknown anchors are warnings, so errors under --strict.
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+    absolute_links: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+
+markdown_extensions:
+  - toc:
+      permalink: true
+  - tables
+  - admonition
+  - attr_list
+  - md_in_html
+  # $$ ... $$ blocks in kinematics.md (GitHub renders them natively); MathJax below.
+  - pymdownx.arithmatex:
+      generic: true
+
+extra_css:
+  - stylesheets/extra.css
+
+extra_javascript:
+  - javascripts/mathjax-config.js
+  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            # Sphinx roles (:func:`x`) in the docstrings become links; see the file.
+            extensions:
+              - scripts/griffe_sphinx_roles.py:SphinxRoles
+            docstring_style: google
+            members_order: source
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            heading_level: 1
+            merge_init_into_class: true
+            separate_signature: true
+            show_signature_annotations: true
+            signature_crossrefs: false
+            filters: public
+            show_if_no_docstring: false
+            docstring_section_style: table
