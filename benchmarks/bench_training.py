@@ -3,13 +3,16 @@
 Trains PPO (the paper's hyperparameters, 8 batched robots) and, at 10k, 20k, 40k, ...
 steps, evaluates the deterministic policy on the 420-episode protocol (seeds 10000+,
 never used in training). Reports the training time (evaluation excluded) at the first
-checkpoint at or above the target, and the 420-episode evaluation time in image mode.
+checkpoint at or above the target, and the 420-episode evaluation time in image mode,
+in this process and split over two worker processes (``fourws eval --workers 2``).
 Not run by default (minutes): ``python benchmarks/run.py training``.
 """
 
+import tempfile
 import time
+from pathlib import Path
 
-from fourws.evaluation import evaluate
+from fourws.evaluation import evaluate, evaluate_parallel
 
 RUN_BY_DEFAULT = False
 TARGET = 0.8357
@@ -39,11 +42,19 @@ def run(quick: bool = False) -> list[dict]:
         if success >= TARGET:
             break
         checkpoint *= 2
+    image = {"camera_mode": "image"}
     t0 = time.perf_counter()
-    evaluate(policy, episodes, seed=10_000, env_kwargs={"camera_mode": "image"})
+    evaluate(policy, episodes, seed=10_000, env_kwargs=image)
     eval_image = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        model.save(Path(tmp) / "model.zip")
+        t0 = time.perf_counter()
+        evaluate_parallel(str(Path(tmp) / "model.zip"), episodes, seed=10_000, env_kwargs=image, workers=2)
+        eval_image_2 = time.perf_counter() - t0
     return [
         {"name": f"PPO training time to {100 * TARGET:.2f} % success ({trained} steps, {100 * success:.1f} %)",
          "value": wall, "unit": "s", "target": "<= 900"},
         {"name": f"eval {episodes} episodes, image mode", "value": eval_image, "unit": "s", "target": "<= 60"},
+        {"name": f"eval {episodes} episodes, image mode, 2 worker processes", "value": eval_image_2, "unit": "s",
+         "target": "<= 60"},
     ]

@@ -7,7 +7,11 @@ Manhattan distance and time **over the successful episodes**, plus two metrics t
 paper does not have: plants damaged and the mean track error (over all episodes).
 
 Episodes run in lockstep on several single environments so that the policy is
-evaluated on a batch of observations at a time; results do not depend on the batch.
+evaluated on a batch of observations at a time. An episode's result does not depend on
+the other episodes of its batch, but a torch policy's actions can differ in the last
+bits with the batch size, so results are bit-reproducible for a fixed ``batch``
+(``evaluate_parallel`` keeps the batches as they are). ``fourws eval --workers N``
+splits the episodes over N processes.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["EvalResult", "add_arguments", "evaluate", "format_table", "make_policy", "run", "shipped_policy_path"]
+__all__ = ["EvalResult", "add_arguments", "evaluate", "evaluate_parallel", "format_table", "make_policy", "run",
+           "shipped_policy_path"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -186,6 +191,75 @@ def evaluate(
     return EvalResult(episodes=rows, summary=summary, **kept)
 
 
+def evaluate_parallel(
+    spec: str,
+    episodes: int = 420,
+    seed: int = 10_000,
+    env_id: str = "fourws/CropRowNav-v0",
+    env_kwargs: dict[str, Any] | None = None,
+    workers: int = 2,
+    batch: int = 16,
+    keep_paths: int = 0,
+) -> EvalResult:
+    """:func:`evaluate` with the episodes split over ``workers`` processes.
+
+    Worker k runs a contiguous block of whole lockstep groups of ``batch`` episodes,
+    still seeded ``seed + i``, with its own copy of the policy built from ``spec`` (as
+    in :func:`make_policy`; a live policy object is not sent to other processes). Every
+    group is evaluated exactly as in the serial run, so the result is bit for bit the
+    serial one, except for the ``"random"`` baseline, whose single random stream is
+    split differently. Worth it where episodes are slow (``camera_mode="image"``): each
+    worker pays a few seconds to start and load the policy, then runs single-threaded.
+    Workers are spawned processes, so a script calling this needs the usual
+    ``if __name__ == "__main__":`` guard.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive int, got {workers!r}")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    # Blocks are made of whole lockstep groups: a torch policy's output can differ in the
+    # last bits with the batch it is evaluated in, so every group must stay as it is serially.
+    groups = math.ceil(episodes / batch)
+    workers = min(workers, groups)
+    bounds = [min(episodes, batch * round(k * groups / workers)) for k in range(workers + 1)]
+    blocks = list(zip(bounds[:-1], bounds[1:]))
+    # spawn, not fork: a forked child of a process that has run torch's thread pool can hang.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_evaluate_block, spec, a, b - a, seed, env_id, env_kwargs or {}, batch, keep_paths)
+                   for a, b in blocks]
+        parts = [f.result() for f in futures]
+    merged = EvalResult(episodes=[row for part in parts for row in part.episodes])
+    for name in ("paths", "fields", "starts", "goals"):
+        setattr(merged, name, [x for part in parts for x in getattr(part, name)])
+    merged.summary = summarise(merged.episodes) if env_id == "fourws/CropRowNav-v0" else {}
+    return merged
+
+
+def _evaluate_block(spec: str, first: int, count: int, seed: int, env_id: str, env_kwargs: dict[str, Any],
+                    batch: int, keep_paths: int) -> EvalResult:
+    """Episodes ``first .. first + count - 1`` of an evaluation, numbered as in the whole run."""
+    import sys
+
+    import cv2
+
+    from fourws.envs.config import NavConfig
+
+    config = NavConfig(**env_kwargs) if env_id == "fourws/CropRowNav-v0" else None
+    policy, reset = make_policy(spec, config)
+    # One thread per worker: the workers already fill the cores, and OpenCV's and torch's
+    # own thread pools only spin against each other on such small images and batches.
+    cv2.setNumThreads(1)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    result = evaluate(policy, count, seed + first, env_id, env_kwargs, reset, batch, max(0, keep_paths - first))
+    for row in result.episodes:
+        row["episode"] += first
+    return result
+
+
 def _position(env: Any) -> np.ndarray:
     """Robot centre of a fourws environment, m."""
     return (env._batch.pose[0, :2] if hasattr(env, "_batch") else env.pose[0, :2]).copy()
@@ -199,6 +273,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--layout", default=None, help="field layout (default: potato)")
     parser.add_argument("--camera", choices=("geometric", "image"), default="geometric")
     parser.add_argument("--out", default="out/eval", help="directory for results.json and episodes.csv")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes to split the episodes over (worth it with --camera image)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -207,8 +283,11 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs["layout"] = args.layout
     from fourws.envs.config import NavConfig
 
-    policy, reset = make_policy(args.policy, NavConfig(**env_kwargs))
-    result = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs, reset_policy=reset)
+    if args.workers != 1:  # evaluate_parallel refuses < 1
+        result = evaluate_parallel(args.policy, args.episodes, args.seed, env_kwargs=env_kwargs, workers=args.workers)
+    else:
+        policy, reset = make_policy(args.policy, NavConfig(**env_kwargs))
+        result = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs, reset_policy=reset)
     title = f"Results: policy={args.policy} layout={args.layout or 'potato'} camera={args.camera} seed={args.seed}"
     print(format_table(result.summary, title))
     out = Path(args.out)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import json
 import logging
 import math
@@ -36,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from fourws.onnx_policy import FORMAT, OnnxPolicy
+from fourws.onnx_policy import FORMAT, OnnxPolicy, _sha256
 from fourws.training import ALGOS
 
 __all__ = [
@@ -70,10 +69,6 @@ def _require_export_dependencies() -> None:
     if missing:
         extra = "rl,export" if {"torch", "stable_baselines3"} & set(missing) else "export"
         raise ImportError(f"fourws export needs {', '.join(missing)}: {_INSTALL_HINT.replace('export', extra)}")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _bounds(values: np.ndarray) -> list[float | None]:

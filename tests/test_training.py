@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fourws.cli import _COMMANDS, main
-from fourws.evaluation import evaluate, make_policy, shipped_policy_path, summarise
+from fourws.evaluation import evaluate, evaluate_parallel, make_policy, shipped_policy_path, summarise
 from fourws.training import load_policy, train
 
 
@@ -73,6 +73,20 @@ def test_eval_results_do_not_depend_on_batching():
     a = evaluate(policy, episodes=5, seed=7, reset_policy=reset, batch=1)
     b = evaluate(policy, episodes=5, seed=7, reset_policy=reset, batch=5)
     assert a.episodes == b.episodes
+
+
+def test_parallel_eval_equals_the_serial_one():
+    # The shipped PPO policy through the image detector, in lockstep groups of 3 split
+    # over two processes (episodes 0-2 and 3-4), gives the serial run's episodes bit for
+    # bit, numbered as in it.
+    kwargs = {"camera_mode": "image"}
+    serial = evaluate(make_policy("default")[0], episodes=5, seed=11, env_kwargs=kwargs, batch=3, keep_paths=4)
+    parallel = evaluate_parallel("default", episodes=5, seed=11, env_kwargs=kwargs, workers=2, batch=3,
+                                 keep_paths=4)
+    assert parallel.episodes == serial.episodes and parallel.summary == serial.summary
+    assert len(parallel.paths) == 4 and all(np.array_equal(p, q) for p, q in zip(parallel.paths, serial.paths))
+    with pytest.raises(ValueError, match="workers"):
+        evaluate_parallel("pd", episodes=2, workers=0)
 
 
 def test_demo_runs_headless_and_writes_figure(tmp_path, capsys):
