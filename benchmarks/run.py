@@ -7,4 +7,5 @@ import sys
 
 from fourws.cli import main
 
-sys.exit(main(["bench", *sys.argv[1:]]))
+if __name__ == "__main__":  # spawned worker processes import this module too
+    sys.exit(main(["bench", *sys.argv[1:]]))

@@ -89,6 +89,17 @@ def test_parallel_eval_equals_the_serial_one():
         evaluate_parallel("pd", episodes=2, workers=0)
 
 
+def test_eval_workers_from_the_command_line(tmp_path):
+    # Two spawned workers, one table, the episodes numbered and seeded as in a serial run.
+    out = subprocess.run([sys.executable, "-m", "fourws", "eval", "--policy", "pd", "--episodes", "20",
+                          "--workers", "2", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count("Success Percentage") == 1
+    episodes = json.loads((tmp_path / "results.json").read_text())["episodes"]
+    assert [e["episode"] for e in episodes] == list(range(20))
+    assert [e["seed"] for e in episodes] == list(range(10_000, 10_020))
+
+
 def test_demo_runs_headless_and_writes_figure(tmp_path, capsys):
     out = tmp_path / "demo.png"
     assert main(["demo", "--episodes", "2", "--out", str(out)]) == 0
