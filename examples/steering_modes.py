@@ -28,12 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from fourws.kinematics import RobotGeometry, SteeringMode, forward_kinematics, inverse_kinematics
-from fourws.robot import RobotConfig, step, wheel_contact_points
+from fourws.robot import RobotConfig, steering_reached, step, wheel_contact_points
 
 DT = 0.05  # control period, s
-# A joint counts as arrived when it is this close to its target, rad. steer_towards lands
-# exactly on the target once it is within one step, so any small value works.
-ALIGN_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -104,7 +101,6 @@ def drive(segments: list[Segment], config: RobotConfig, dt: float = DT) -> Trace
         The recorded :class:`Trace`.
     """
     geometry = config.geometry
-    limit = geometry.steer_limit
     pose = np.zeros((1, 3))
     steer = np.zeros((1, 4))
     speed = np.zeros((1, 4))
@@ -115,9 +111,7 @@ def drive(segments: list[Segment], config: RobotConfig, dt: float = DT) -> Trace
         moved = 0
         while moved < moving_steps:
             target, speed = inverse_kinematics(seg.v_x, seg.omega, seg.mode, geometry, previous_angles=steer)
-            # Compare with the target the joints can reach, or a narrower joint limit
-            # would keep the robot waiting for ever.
-            aligned = np.all(np.abs(np.clip(target, -limit, limit) - steer) <= ALIGN_TOL)
+            aligned = steering_reached(steer, target, config)[0]
             if seg.wait and not aligned:
                 speed = np.zeros_like(speed)
                 wait_time[index] += dt

@@ -13,7 +13,7 @@ from fourws.teleop import TeleopConfig, TeleopSession, drive, parse_keys, replay
 
 # Zero turn +-0.2 rad in the headland, lateral movement one row spacing (0.75 m) to the
 # left, then symmetric 4WS into the row; each wait lets the steering turn first.
-DEMO = "2,wait:0.4,left*2,wait:1,right*4,wait:1,space, 3,wait:0.6,left*5,wait:3,space, 1,up*6,wait:4,space"
+DEMO = "2,wait:0.4,left*2,wait:1,right*4,wait:1,space, 3,wait:0.8,left*5,wait:3,space, 1,up*6,wait:4,space"
 
 
 def main() -> None:
@@ -24,12 +24,17 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the sampled field")
     args = parser.parse_args()
 
-    session = TeleopSession(TeleopConfig(layout=args.layout, seed=args.seed))
-    if args.quick:
-        replay(session, parse_keys(DEMO, session.config.dt))
-    else:
-        drive(session)  # blocks until the window is closed (q or escape)
-    print(f"wrote {save_frame(session.frame(), args.out)}")
+    try:
+        session = TeleopSession(TeleopConfig(layout=args.layout, seed=args.seed))
+        if args.quick:
+            replay(session, parse_keys(DEMO, session.config.dt))
+        else:
+            drive(session)  # blocks until the window is closed (q or escape)
+        print(f"wrote {save_frame(session.frame(), args.out)}")
+    except RuntimeError as exc:  # no display
+        parser.exit(2, f"{parser.prog}: {exc}; or use --quick\n")
+    except (ValueError, OSError) as exc:  # bad layout, unwritable --out
+        parser.exit(2, f"{parser.prog}: {exc}\n")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ _COMMANDS: dict[str, tuple[str, ...]] = {
     "bench": ("fourws.benchmark", "run the performance benchmarks and print a table"),
     "sweep": ("fourws.sweep", "train every (algorithm, seed) as a Ray Tune trial (needs the distributed extra)"),
     "export": ("fourws.export", "export a trained policy to ONNX for deployment (needs the export extra)"),
-    "teleop": ("fourws.teleop", "drive the robot from the keyboard in a window"),
+    "teleop": ("fourws.teleop", "drive the robot from the keyboard in a window, or replay keys headless (--keys)"),
 }
 
 

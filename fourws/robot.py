@@ -27,7 +27,7 @@ from fourws.kinematics import RobotGeometry, _forward_kinematics
 if TYPE_CHECKING:
     from fourws.camera import CameraConfig
 
-__all__ = ["RobotConfig", "integrate_pose", "step", "steer_towards", "wheel_contact_points"]
+__all__ = ["RobotConfig", "integrate_pose", "steering_reached", "step", "steer_towards", "wheel_contact_points"]
 
 
 def _default_cameras() -> tuple[CameraConfig, ...]:
@@ -119,6 +119,19 @@ def steer_towards(steer: np.ndarray, target: np.ndarray, config: RobotConfig, dt
     if math.isinf(max_delta):
         return target
     return steer + np.clip(target - steer, -max_delta, max_delta)
+
+
+def steering_reached(steer: np.ndarray, target: np.ndarray, config: RobotConfig, tol: float = 1e-9) -> np.ndarray:
+    """Whether every joint of each robot has reached its target, (N,) bool.
+
+    Compares with the target clipped to the joint limit, as :func:`steer_towards`
+    drives it, so a target beyond a narrow limit (lateral movement's 90 deg with
+    ``steer_limit < pi/2``) counts as reached at the limit instead of never.
+    ``steer_towards`` lands exactly on a target within one step, so any tiny ``tol``
+    (rad) works.
+    """
+    limit = config.geometry.steer_limit
+    return np.all(np.abs(np.clip(target, -limit, limit) - steer) <= tol, axis=-1)
 
 
 def step(

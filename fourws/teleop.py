@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fourws.kinematics import SteeringMode, forward_kinematics, inverse_kinematics
-from fourws.robot import RobotConfig, wheel_contact_points
+from fourws.robot import RobotConfig, steering_reached, wheel_contact_points
 from fourws.robot import step as robot_step
 
 if TYPE_CHECKING:
@@ -69,9 +69,6 @@ __all__ = [
     "save_frame",
 ]
 
-# steer_towards lands exactly on a target once it is within one step, so any tiny
-# tolerance tells "the joints have arrived"; rad.
-_ALIGN_TOL = 1e-9
 #: Most ticks one timer callback of the window runs to catch up with the wall clock.
 MAX_CATCH_UP = 5
 # Bisection steps when a key would exceed the wheel-speed limit: 2^-50 of a step size.
@@ -446,20 +443,16 @@ class TeleopSession:
 
     # --- simulation -------------------------------------------------------------------
 
-    def tick(self, dt: float | None = None) -> None:
-        """Advance the robot by one control period with the current command.
+    def tick(self) -> None:
+        """Advance the robot by one control period ``config.dt`` with the current command.
 
         Nothing moves while paused or after quit. A change of mode since the last
         tick starts the alignment hold (``config.align_on_switch``): the wheels turn
         towards the new configuration's rest angles with zero wheel speed, and the
-        command takes effect on the first tick that finds them there.
-
-        Args:
-            dt: step length, s (default ``config.dt``).
+        command takes effect on the first tick that finds them there (at the joint
+        limit, for rest angles beyond it).
         """
-        dt = self.config.dt if dt is None else dt
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        dt = self.config.dt
         if self.state.quit or self.state.paused:
             return
         g = self.config.robot.geometry
@@ -473,7 +466,7 @@ class TeleopSession:
                 self.cmd_angles = np.zeros(4)
         if self.aligning:
             rest, still = inverse_kinematics(0.0, 0.0, mode, g, previous_angles=self.cmd_angles)
-            if np.abs(self.steer - rest[0]).max() <= _ALIGN_TOL:
+            if steering_reached(self.steer[None], rest, self.config.robot)[0]:
                 self.aligning = False
         if self.aligning:
             angles, speeds = rest, still
@@ -584,13 +577,27 @@ def save_frame(frame: np.ndarray, path: str | os.PathLike[str]) -> Path:
     import cv2
 
     out = Path(path)
+    _check_image_path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write {out} (unsupported extension?)")
+        raise OSError(f"could not write {out}")
     return out
 
 
+def _check_image_path(path: Path) -> None:
+    """Refuse, before any driving, a path OpenCV has no image writer for (OSError)."""
+    import cv2
+
+    if path.is_dir() or not cv2.haveImageWriter(str(path)):
+        raise OSError(f"cannot write an image to {path}: give a file name ending in .png or .jpg")
+
+
 # --------------------------------------------------------------------------- scripted keys
+
+
+# A script longer than this is a typo (wait:1e9), not a drive.
+_MAX_WAIT = 3600.0  # s
+_MAX_REPEAT = 1000
 
 
 def parse_keys(text: str, dt: float) -> list[str | int]:
@@ -620,8 +627,8 @@ def parse_keys(text: str, dt: float) -> list[str | int]:
                     seconds = float(token[5:])
                 except ValueError:
                     raise ValueError(f"bad wait {token!r}: expected wait:SECONDS") from None
-                if not (math.isfinite(seconds) and seconds >= 0):
-                    raise ValueError(f"bad wait {token!r}: seconds must be finite and >= 0")
+                if not (math.isfinite(seconds) and 0 <= seconds <= _MAX_WAIT):
+                    raise ValueError(f"bad wait {token!r}: seconds must be in [0, {_MAX_WAIT:g}]")
                 steps.append(int(round(seconds / dt)))
                 continue
             key, _, count = token.partition("*")
@@ -629,7 +636,9 @@ def parse_keys(text: str, dt: float) -> list[str | int]:
                 n = int(count) if count else 1
             except ValueError:
                 raise ValueError(f"bad repeat in {token!r}: expected KEY*N") from None
-            if key_action(key) is None or n < 0:
+            if not 0 <= n <= _MAX_REPEAT:
+                raise ValueError(f"bad repeat in {token!r}: N must be in [0, {_MAX_REPEAT}]")
+            if key_action(key) is None:
                 raise ValueError(f"unknown key {key!r} in {token!r}; keys: {', '.join(k for k in KEY_MAP if k != ' ')}")
             steps.extend([key] * n)
     return steps
@@ -796,9 +805,10 @@ def drive(session: TeleopSession) -> TeleopWindow:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``fourws teleop``."""
-    parser.add_argument("--layout", default="potato", help="layout name or TOML path (default potato)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the sampled field")
-    parser.add_argument("--dt", type=float, default=0.1, help="control period, s (default 0.1)")
+    defaults = TeleopConfig()
+    parser.add_argument("--layout", default=defaults.layout, help=f"layout name or TOML path (default {defaults.layout})")
+    parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of the sampled field")
+    parser.add_argument("--dt", type=float, default=defaults.dt, help=f"control period, s (default {defaults.dt:g})")
     parser.add_argument("--keys", help='replay this key script headless instead of opening a window, '
                                        'e.g. "3,wait:0.6,left*4,wait:2" (see docs/teleop.md)')
     parser.add_argument("--script", type=Path, help="replay the key script in this file headless")
@@ -808,6 +818,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """``fourws teleop``: the keyboard window, or a scripted drive with ``--keys`` / ``--script``."""
     try:
+        out = args.out or (Path("out/teleop.png") if args.keys is not None or args.script is not None else None)
+        if out is not None:
+            _check_image_path(out)
         session = TeleopSession(TeleopConfig(layout=args.layout, seed=args.seed, dt=args.dt))
     except (ValueError, OSError) as exc:
         print(f"fourws teleop: {exc}", file=sys.stderr)
@@ -824,13 +837,13 @@ def run(args: argparse.Namespace) -> int:
         errors = ", ".join(f"{n} {e:.1f} px" for n, e in zip(session.detections, session.track_error))
         print(f"after {session.time:.1f} s: x {x:.3f} m, y {y:.3f} m, psi {math.degrees(psi):.1f} deg, "
               f"{_MODE_LABEL[session.state.mode]}, track error {errors}")
-        print(f"wrote {save_frame(session.frame(), args.out or Path('out/teleop.png'))}")
+        print(f"wrote {save_frame(session.frame(), out)}")
         return 0
     try:
         drive(session)
     except RuntimeError as exc:
         print(f"fourws teleop: {exc}", file=sys.stderr)
         return 2
-    if args.out is not None:
-        print(f"wrote {save_frame(session.frame(), args.out)}")
+    if out is not None:
+        print(f"wrote {save_frame(session.frame(), out)}")
     return 0

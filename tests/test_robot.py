@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fourws.kinematics import RobotGeometry, SteeringMode, inverse_kinematics
-from fourws.robot import RobotConfig, integrate_pose, step, steer_towards, wheel_contact_points
+from fourws.robot import RobotConfig, integrate_pose, steering_reached, step, steer_towards, wheel_contact_points
 
 INSTANT = RobotConfig(steer_rate=math.inf, cameras=())
 SLOW = RobotConfig(steer_rate=math.pi, cameras=())
@@ -79,6 +79,14 @@ def test_joint_limit_saturates():
     cfg = RobotConfig(geometry=RobotGeometry(steer_limit=math.radians(30)), steer_rate=math.inf, cameras=())
     out = steer_towards(np.zeros((1, 4)), np.full((1, 4), 1.2), cfg, 0.1)
     np.testing.assert_allclose(out, math.radians(30))
+
+
+def test_steering_reached_counts_a_target_beyond_the_limit_as_reached_at_it():
+    cfg = RobotConfig(geometry=RobotGeometry(steer_limit=math.radians(80)), cameras=())
+    target = np.array([[math.pi / 2] * 4, [0.1, 0.0, 0.0, 0.0]])
+    steer = steer_towards(np.zeros((2, 4)), target, cfg, 10.0)  # long enough to arrive
+    np.testing.assert_array_equal(steering_reached(steer, target, cfg), [True, True])
+    np.testing.assert_array_equal(steering_reached(np.zeros((2, 4)), target, cfg), [False, False])
 
 
 def test_step_with_aligned_wheels_realises_commanded_twist():

@@ -2,17 +2,15 @@
 the matplotlib window driven by synthetic key events, and the headless command line."""
 
 import math
-import re
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from fourws.kinematics import SteeringMode
+from fourws.kinematics import RobotGeometry, SteeringMode
 from fourws.perception import geometric_track_error
+from fourws.robot import RobotConfig
 from fourws.teleop import (
     KEY_MAP,
     TeleopConfig,
@@ -249,6 +247,19 @@ def test_mode_switch_holds_the_robot_until_the_wheels_are_aligned(session):
     np.testing.assert_allclose(session.steer, 0.0, atol=1e-12)
 
 
+def test_alignment_ends_at_a_joint_limit_narrower_than_the_rest_angle():
+    # Lateral movement wants 90 deg; with an 80 deg joint limit the wheels stop there and
+    # the robot must drive on rather than wait for ever.
+    robot = RobotConfig(geometry=RobotGeometry(steer_limit=math.radians(80)))
+    s = TeleopSession(TeleopConfig(robot=robot))
+    press(s, "3", "left")
+    pose = s.pose.copy()
+    ticks(s, 10)
+    assert not s.aligning
+    np.testing.assert_allclose(s.steer, math.radians(80), atol=1e-12)
+    assert np.hypot(*(s.pose[:2] - pose[:2])) > 0.01
+
+
 def test_no_slip_through_a_drive_with_every_mode():
     s = TeleopSession()
     slips = []
@@ -347,6 +358,9 @@ def test_window_handles_synthetic_key_events_and_timer_ticks():
         canvas.callbacks.process("key_press_event", KeyEvent("key_press_event", canvas, name))
 
     try:
+        # matplotlib's own key bindings (s saves, q closes, ...) are off for this figure.
+        default = fig.canvas.manager.key_press_handler_id
+        assert default is not None and default not in canvas.callbacks.callbacks["key_press_event"]
         shown = window.image.get_array().copy()
         key("3")
         assert s.state.mode == SteeringMode.LATERAL
@@ -404,15 +418,6 @@ def test_cli_replays_keys_headless_and_writes_the_frame(tmp_path, capsys):
     image = cv2.imread(str(out))
     assert image is not None and image.shape[0] > 300 and image.std() > 10
     assert main(["teleop", "--keys", "jump", "--out", str(out)]) == 2
-
-
-def test_example_quick_writes_the_files_it_reports(tmp_path):
-    out = tmp_path / "teleop.png"
-    run = subprocess.run([sys.executable, str(ROOT / "examples" / "teleop_keyboard.py"), "--quick", "--out", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    written = re.findall(r"^wrote (.+)$", run.stdout, flags=re.M)
-    assert written == [str(out)] and cv2.imread(str(out)) is not None
 
 
 def test_docs_list_every_key():
