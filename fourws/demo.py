@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fourws.envs.config import CAMERA_MODES
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -18,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=20_000)
     parser.add_argument("--policy", default="default", help="'default' (shipped PPO), a model path, 'pd' or 'random'")
     parser.add_argument("--layout", default="potato")
-    parser.add_argument("--camera", choices=("geometric", "image"), default="image")
+    parser.add_argument("--camera", choices=CAMERA_MODES, default="image")
     parser.add_argument("--out", default="out/demo.png", help="trajectory figure")
 
 

@@ -20,6 +20,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from fourws.envs.config import CAMERA_MODES
 
 __all__ = ["EvalResult", "add_arguments", "evaluate", "evaluate_parallel", "format_table", "make_policy", "run",
            "shipped_policy_path"]
@@ -151,8 +154,7 @@ def evaluate(
     """
     import fourws  # noqa: F401  (registers the environments)
 
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    _check_counts(episodes=episodes, batch=batch)
     env_kwargs = dict(env_kwargs or {})
     envs = [gym.make(env_id, **env_kwargs).unwrapped for _ in range(min(batch, episodes))]
     results: list[dict[str, Any] | None] = [None] * episodes
@@ -216,10 +218,7 @@ def evaluate_parallel(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    if not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive int, got {workers!r}")
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    _check_counts(episodes=episodes, batch=batch, workers=workers)
     # Blocks are made of whole lockstep groups: a torch policy's output can differ in the
     # last bits with the batch it is evaluated in, so every group must stay as it is serially.
     groups = math.ceil(episodes / batch)
@@ -238,16 +237,20 @@ def evaluate_parallel(
     return merged
 
 
+def _check_counts(**counts: int) -> None:
+    for name, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+
+
 def _evaluate_block(spec: str, first: int, count: int, seed: int, env_id: str, env_kwargs: dict[str, Any],
                     batch: int, keep_paths: int) -> EvalResult:
     """Episodes ``first .. first + count - 1`` of an evaluation, numbered as in the whole run."""
-    import sys
-
     import cv2
 
-    from fourws.envs.config import NavConfig
+    from fourws.envs.config import NavConfig, make_config
 
-    config = NavConfig(**env_kwargs) if env_id == "fourws/CropRowNav-v0" else None
+    config = make_config(NavConfig, None, **env_kwargs) if env_id == "fourws/CropRowNav-v0" else None
     policy, reset = make_policy(spec, config)
     # One thread per worker: the workers already fill the cores, and OpenCV's and torch's
     # own thread pools only spin against each other on such small images and batches.
@@ -271,7 +274,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=420)
     parser.add_argument("--seed", type=int, default=10_000, help="seed of the first episode (training uses < 10000)")
     parser.add_argument("--layout", default=None, help="field layout (default: potato)")
-    parser.add_argument("--camera", choices=("geometric", "image"), default="geometric")
+    parser.add_argument("--camera", choices=CAMERA_MODES, default="geometric")
     parser.add_argument("--out", default="out/eval", help="directory for results.json and episodes.csv")
     parser.add_argument("--workers", type=int, default=1,
                         help="processes to split the episodes over (worth it with --camera image)")
@@ -281,13 +284,20 @@ def run(args: argparse.Namespace) -> int:
     env_kwargs: dict[str, Any] = {"camera_mode": args.camera}
     if args.layout:
         env_kwargs["layout"] = args.layout
-    from fourws.envs.config import NavConfig
+    from fourws.envs.config import NavConfig, make_config
 
-    if args.workers != 1:  # evaluate_parallel refuses < 1
-        result = evaluate_parallel(args.policy, args.episodes, args.seed, env_kwargs=env_kwargs, workers=args.workers)
-    else:
-        policy, reset = make_policy(args.policy, NavConfig(**env_kwargs))
-        result = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs, reset_policy=reset)
+    try:
+        _check_counts(episodes=args.episodes, workers=args.workers)
+        config = make_config(NavConfig, None, **env_kwargs)  # a bad layout fails here, before any work
+        if args.workers > 1:
+            result = evaluate_parallel(args.policy, args.episodes, args.seed, env_kwargs=env_kwargs,
+                                       workers=args.workers)
+        else:
+            policy, reset = make_policy(args.policy, config)
+            result = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs, reset_policy=reset)
+    except (ValueError, OSError) as exc:  # LayoutError is a ValueError, FileNotFoundError an OSError
+        print(f"fourws eval: error: {exc}", file=sys.stderr)
+        return 2
     title = f"Results: policy={args.policy} layout={args.layout or 'potato'} camera={args.camera} seed={args.seed}"
     print(format_table(result.summary, title))
     out = Path(args.out)

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from fourws.envs.config import CAMERA_MODES
+
 __all__ = ["c_path", "compare_skid", "learning_curves", "read_monitor", "smooth", "track_row"]
 
 
@@ -264,7 +266,7 @@ def add_track_row_arguments(t: argparse.ArgumentParser) -> None:
     t.add_argument("--policy", default="default", help="'default' (shipped PPO), a model path, or 'p' (proportional)")
     t.add_argument("--iterations", type=int, default=500)
     t.add_argument("--seed", type=int, default=30_000)
-    t.add_argument("--camera", choices=("geometric", "image"), default="image")
+    t.add_argument("--camera", choices=CAMERA_MODES, default="image")
     t.add_argument("--out", default="out/track_row.png", help="figure prefix (_path.png, _error.png) and .json")
 
 

@@ -527,74 +527,76 @@ def export_policy(
     module = _actor_module(model, normalization)
     proto = _to_onnx(module, obs_dim, opset)
     onnx.checker.check_model(proto, full_check=True)
+    json_path = out.with_suffix(".json")
     out.parent.mkdir(parents=True, exist_ok=True)
     onnx.save_model(proto, out)
+    try:
+        def io(name: str, dim: int) -> dict[str, Any]:
+            return {"name": name, "dtype": "float32", "shape": ["batch", dim]}
 
-    def io(name: str, dim: int) -> dict[str, Any]:
-        return {"name": name, "dtype": "float32", "shape": ["batch", dim]}
+        source: dict[str, Any] = {
+            "spec": str(policy), "file": model_path.name, "sha256": _sha256(model_path),
+            "policy_class": type(model.policy).__name__, "run_metadata": meta_path.name if meta_path else None,
+            "timesteps": meta.get("timesteps"), "seed": meta.get("seed"),
+            "vecnormalize": None if normalization is None else {
+                "file": vecnormalize_file.name if vecnormalize_file else None,
+                "sha256": _sha256(vecnormalize_file) if vecnormalize_file else None},
+            "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+                         "onnx": onnx.__version__, "onnxscript": onnxscript.__version__},
+        }
+        metadata: dict[str, Any] = {
+            "format": FORMAT,
+            "algo": algo,
+            "fourws_version": fourws.__version__,
+            "opset": opset,
+            "source": source,
+            "env": {"id": env_id, "options": env_kwargs, "options_from": options_from},
+            "onnx": {
+                "file": out.name, "sha256": _sha256(out), "opset": opset, "ir_version": int(proto.ir_version),
+                "exporter": f"torch.onnx.export(dynamo=True), torch {torch.__version__}",
+                "inputs": [io(INPUT_NAME, obs_dim)], "outputs": [io(OUTPUT_NAME, act_dim)],
+            },
+            "observation": {
+                "dim": obs_dim, "dtype": "float32",
+                "low": _bounds(obs_space.low), "high": _bounds(obs_space.high),
+                "normalization": None if normalization is None else {
+                    "folded_into_graph": True, "formula": "clip((obs - mean) / sqrt(var + epsilon), -clip, clip)",
+                    "mean": normalization.mean.tolist(), "var": normalization.var.tolist(),
+                    "epsilon": normalization.epsilon, "clip": normalization.clip},
+                "layout": layout,
+            },
+            "action": {
+                "dim": act_dim, "dtype": "float32",
+                "low": _bounds(act_space.low), "high": _bounds(act_space.high),
+                "deterministic": ("model.predict(obs, deterministic=True): " + (
+                    "the squashed action rescaled from [-1, 1] to [low, high]" if model.policy.squash_output
+                    else "the Gaussian mean clipped to [low, high]")),
+                **action_description(env_id, env_kwargs),
+            },
+        }
+        json_path.write_text(json.dumps(metadata, indent=2) + "\n")
 
-    source: dict[str, Any] = {
-        "spec": str(policy), "file": model_path.name, "sha256": _sha256(model_path),
-        "policy_class": type(model.policy).__name__, "run_metadata": meta_path.name if meta_path else None,
-        "timesteps": meta.get("timesteps"), "seed": meta.get("seed"),
-        "vecnormalize": None if normalization is None else {
-            "file": vecnormalize_file.name if vecnormalize_file else None,
-            "sha256": _sha256(vecnormalize_file) if vecnormalize_file else None},
-        "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-                     "onnx": onnx.__version__, "onnxscript": onnxscript.__version__},
-    }
-    metadata: dict[str, Any] = {
-        "format": FORMAT,
-        "algo": algo,
-        "fourws_version": fourws.__version__,
-        "opset": opset,
-        "source": source,
-        "env": {"id": env_id, "options": env_kwargs, "options_from": options_from},
-        "onnx": {
-            "file": out.name, "sha256": _sha256(out), "opset": opset, "ir_version": int(proto.ir_version),
-            "exporter": f"torch.onnx.export(dynamo=True), torch {torch.__version__}",
-            "inputs": [io(INPUT_NAME, obs_dim)], "outputs": [io(OUTPUT_NAME, act_dim)],
-        },
-        "observation": {
-            "dim": obs_dim, "dtype": "float32",
-            "low": _bounds(obs_space.low), "high": _bounds(obs_space.high),
-            "normalization": None if normalization is None else {
-                "folded_into_graph": True, "formula": "clip((obs - mean) / sqrt(var + epsilon), -clip, clip)",
-                "mean": normalization.mean.tolist(), "var": normalization.var.tolist(),
-                "epsilon": normalization.epsilon, "clip": normalization.clip},
-            "layout": layout,
-        },
-        "action": {
-            "dim": act_dim, "dtype": "float32",
-            "low": _bounds(act_space.low), "high": _bounds(act_space.high),
-            "deterministic": ("model.predict(obs, deterministic=True): " + (
-                "the squashed action rescaled from [-1, 1] to [low, high]" if model.policy.squash_output
-                else "the Gaussian mean clipped to [low, high]")),
-            **action_description(env_id, env_kwargs),
-        },
-    }
-    json_path = out.with_suffix(".json")
-    json_path.write_text(json.dumps(metadata, indent=2) + "\n")
-
-    # The deployed artefact is checked against the reference it replaces, through the
-    # same runtime class a robot uses; a disagreement is an error, not a warning.
-    obs = _check_observations(model, normalization, VERIFY_SAMPLES)
-    reference_input = normalization(obs) if normalization is not None else obs
-    reference = model.predict(reference_input, deterministic=True)[0].reshape(len(obs), act_dim)
-    runtime = OnnxPolicy(out, json_path)
-    diff = float(np.abs(runtime(obs) - reference).max())
-    diff = max(diff, float(np.abs(runtime(obs[:1]) - reference[:1]).max()))
-    if not diff <= VERIFY_TOLERANCE:
+        # The deployed artefact is checked against the reference it replaces, through the
+        # same runtime class a robot uses; a disagreement is an error, not a warning.
+        obs = _check_observations(model, normalization, VERIFY_SAMPLES)
+        reference_input = normalization(obs) if normalization is not None else obs
+        reference = model.predict(reference_input, deterministic=True)[0].reshape(len(obs), act_dim)
+        runtime = OnnxPolicy(out, json_path)
+        diff = float(np.abs(runtime(obs) - reference).max())
+        diff = max(diff, float(np.abs(runtime(obs[:1]) - reference[:1]).max()))
+        if not diff <= VERIFY_TOLERANCE:
+            raise RuntimeError(f"the exported graph disagrees with model.predict by {diff:.3g} (> {VERIFY_TOLERANCE}); "
+                               f"{out} is not fit to deploy")
+        metadata["verification"] = {
+            "observations": VERIFY_SAMPLES, "reference": "model.predict(obs, deterministic=True)",
+            "max_abs_diff": diff, "tolerance": VERIFY_TOLERANCE,
+        }
+        json_path.write_text(json.dumps(metadata, indent=2) + "\n")
+    except BaseException:
         # Leave nothing behind that a deployment script could pick up.
-        out.unlink()
-        json_path.unlink()
-        raise RuntimeError(f"the exported graph disagrees with model.predict by {diff:.3g} (> {VERIFY_TOLERANCE}); "
-                           f"{out} is not fit to deploy")
-    metadata["verification"] = {
-        "observations": VERIFY_SAMPLES, "reference": "model.predict(obs, deterministic=True)",
-        "max_abs_diff": diff, "tolerance": VERIFY_TOLERANCE,
-    }
-    json_path.write_text(json.dumps(metadata, indent=2) + "\n")
+        out.unlink(missing_ok=True)
+        json_path.unlink(missing_ok=True)
+        raise
     return ExportResult(onnx_path=out, json_path=json_path, metadata=metadata, max_abs_diff=diff)
 
 

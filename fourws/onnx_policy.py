@@ -82,8 +82,6 @@ class OnnxPolicy:
                              "use the JSON written by the same export")
         self.obs_dim = int(self.metadata["observation"]["dim"])
         self.act_dim = int(self.metadata["action"]["dim"])
-        self.action_low = np.asarray(self.metadata["action"]["low"], dtype=np.float32)
-        self.action_high = np.asarray(self.metadata["action"]["high"], dtype=np.float32)
         self.input_name = onnx_meta["inputs"][0]["name"]
         self.output_name = onnx_meta["outputs"][0]["name"]
 

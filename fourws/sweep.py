@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from fourws.envs.config import CAMERA_MODES
 from fourws.experiments import read_monitor, smooth
 from fourws.training import ALGOS
 
@@ -87,7 +88,8 @@ class SweepSpec:
         seeds: number of seeds K; trials use seeds ``seed_offset .. seed_offset + K - 1``.
         timesteps: environment steps per trial (over all robots).
         out: sweep directory (runs/, tune/, figures, summary).
-        env_id: environment id, or ``"module:env-id"`` for environments of other packages.
+        env_id: a fourws environment id (:data:`fourws.envs.ENV_IDS`), optionally as
+            ``"fourws.envs:ID"``; the evaluation reads fourws's episode metrics.
         env_kwargs: environment options for training.
         n_envs: robots stepped together (``None``: the per-algorithm default of ``fourws train``).
         seed_offset: first seed.
@@ -133,8 +135,20 @@ class SweepSpec:
             raise ValueError("num_cpus sizes a local Ray instance; a cluster brings its own CPUs (drop --num-cpus)")
         if self.band not in BANDS:
             raise ValueError(f"band must be one of {BANDS}, got {self.band!r}")
-        if self.eval_camera not in ("geometric", "image"):
-            raise ValueError(f"eval_camera must be 'geometric' or 'image', got {self.eval_camera!r}")
+        if self.eval_camera not in CAMERA_MODES:
+            raise ValueError(f"eval_camera must be one of {CAMERA_MODES}, got {self.eval_camera!r}")
+        from fourws.envs import ENV_IDS
+
+        if self.env_id.split(":", 1)[-1] not in ENV_IDS:
+            # Refused here, not after the training budget: the evaluation protocol
+            # (camera_mode, episode metrics, success) is fourws's own.
+            raise ValueError(f"env_id must be one of {ENV_IDS} (optionally 'fourws.envs:ID'), got {self.env_id!r}")
+        for name in ("n_envs", "num_cpus"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be a positive int or None, got {value!r}")
+        if not isinstance(self.seed_offset, int) or self.seed_offset < 0:
+            raise ValueError(f"seed_offset must be a non-negative int, got {self.seed_offset!r}")
 
     @property
     def seed_list(self) -> list[int]:
@@ -360,14 +374,18 @@ def _trial_record(result: Any) -> dict[str, Any]:
     return row
 
 
-def run_trials(spec: SweepSpec) -> list[dict[str, Any]]:
+def run_trials(spec: SweepSpec, replaced: Sequence[Path] = ()) -> list[dict[str, Any]]:
     """Run every (algorithm, seed) trial with Ray Tune; returns one record per trial, failed ones included.
 
-    Ray is shut down before returning, also on errors.
+    ``replaced`` (run directories of an earlier sweep) are removed only once Ray is up,
+    so a sweep that cannot start loses nothing. Ray is shut down before returning, also
+    on errors.
     """
     ray, tune = _import_ray()
     try:
         _init_ray(ray, spec)
+        for d in replaced:
+            shutil.rmtree(d)
         trainable = tune.with_resources(_tune_trainable, {"cpu": spec.cpus_per_trial})
         tuner = tune.Tuner(
             trainable,
@@ -503,8 +521,11 @@ def curve_figures(trials: Sequence[dict[str, Any]], out: str | Path, window: int
             except ValueError as exc:
                 print(f"note: no {algo.upper()} {key} band: {exc}")
                 continue
+            if agg.n == 1:  # one seed has no spread to shade
+                ax.plot(agg.timesteps, agg.mean, color=colour, lw=2, label=f"{algo.upper()}: 1 seed")
+                continue
             ax.plot(agg.timesteps, agg.mean, color=colour, lw=2,
-                    label=f"{algo.upper()}: mean of {agg.n} seed{'s' if agg.n > 1 else ''}, band {band_text}")
+                    label=f"{algo.upper()}: mean of {agg.n} seeds, band {band_text}")
             ax.fill_between(agg.timesteps, *agg.band(band), color=colour, alpha=0.2, lw=0)
         ax.set_xlabel("timesteps")
         ax.set_ylabel(ylabel)
@@ -597,15 +618,14 @@ def _json_safe(value: Any) -> Any:
 # --- the whole sweep -----------------------------------------------------------------
 
 
-def _check_out(spec: SweepSpec, overwrite: bool) -> None:
-    """Refuse to train over finished runs of an earlier sweep unless told to (then they are removed)."""
+def _check_out(spec: SweepSpec, overwrite: bool) -> list[Path]:
+    """The earlier sweep's run directories this one would replace; SystemExit unless ``overwrite``."""
     existing = [spec.runs_dir / trial_name(a, s) for a in spec.algos for s in spec.seed_list]
     existing = [d for d in existing if d.exists()]
     if existing and not overwrite:
         raise SystemExit(f"{len(existing)} run directories already exist under {spec.runs_dir} "
                          f"(e.g. {existing[0].name}); choose another --out or pass --overwrite")
-    for d in existing:
-        shutil.rmtree(d)
+    return existing
 
 
 def sweep(spec: SweepSpec, overwrite: bool = False) -> dict[str, Any]:
@@ -614,10 +634,10 @@ def sweep(spec: SweepSpec, overwrite: bool = False) -> dict[str, Any]:
     ``summary["ok"]`` is False if any trial failed; the results of the others are
     written all the same.
     """
-    _check_out(spec, overwrite)
+    replaced = _check_out(spec, overwrite)
     spec.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    trials = run_trials(spec)
+    trials = run_trials(spec, replaced)
     wall = time.perf_counter() - t0
     figures = curve_figures(trials, spec.out, spec.window, spec.band)
     rows = summarise_trials(trials, spec.algos)
@@ -655,7 +675,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed-offset", type=int, default=0, help="first seed")
     parser.add_argument("--timesteps", type=int, default=300_000, help="environment steps per trial")
     parser.add_argument("--out", default="runs/sweep", help="sweep directory (runs/, tune/, figures, summary)")
-    parser.add_argument("--env", default="fourws/CropRowNav-v0", help='environment id, or "module:env-id"')
+    parser.add_argument("--env", default="fourws/CropRowNav-v0", help="fourws environment id")
     parser.add_argument("--env-kwargs", default="{}", help='environment options as JSON, e.g. \'{"layout": "maize"}\'')
     parser.add_argument("--n-envs", type=int, default=None, help="robots stepped together (default: per algorithm)")
     parser.add_argument("--address", default=None,
@@ -664,7 +684,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default: all)")
     parser.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes per final policy")
     parser.add_argument("--eval-seed", type=int, default=10_000, help="seed of the first evaluation episode")
-    parser.add_argument("--eval-camera", choices=("geometric", "image"), default="geometric")
+    parser.add_argument("--eval-camera", choices=CAMERA_MODES, default="geometric")
     parser.add_argument("--last-episodes", type=int, default=100,
                         help="training success is measured over this many last episodes")
     parser.add_argument("--window", type=int, default=100, help="rolling-mean window of the curves, episodes")

@@ -319,6 +319,7 @@ def test_onnx_policy_drives_the_evaluation_like_the_torch_policy(shipped):
     # Through make_policy, as `fourws eval --policy OUT.onnx` loads it.
     onnx_run = evaluate(make_policy(str(out))[0], episodes=3, seed=321)
     torch_run = evaluate(make_policy("default")[0], episodes=3, seed=321)
+    assert len(onnx_run.episodes) == len(torch_run.episodes) == 3
     for a, b in zip(onnx_run.episodes, torch_run.episodes):
         assert (a["success"], a["steps"], a["plants_damaged"]) == (b["success"], b["steps"], b["plants_damaged"])
         assert a["distance_travelled"] == pytest.approx(b["distance_travelled"], rel=1e-5)
@@ -366,7 +367,14 @@ def test_bad_inputs_give_clear_errors(tmp_path, capsys, monkeypatch):
     (two / "vec_normalize.pkl").write_bytes(b"")
     with pytest.raises(ValueError, match="both vecnormalize.pkl and vec_normalize.pkl"):
         export_policy(two, tmp_path / "p.onnx")
-    assert not (tmp_path / "p.onnx").exists()
+
+    # A graph that fails verification is deleted with its JSON, also over an earlier export.
+    monkeypatch.setattr("fourws.export.VERIFY_TOLERANCE", -1.0)
+    (tmp_path / "p.onnx").write_bytes(b"old")
+    with pytest.raises(RuntimeError, match="not fit to deploy"):
+        export_policy("default", tmp_path / "p.onnx")
+    assert not (tmp_path / "p.onnx").exists() and not (tmp_path / "p.json").exists()
+    monkeypatch.undo()
 
     from stable_baselines3 import PPO
 

@@ -51,12 +51,22 @@ def test_cli_rejects_bad_env_kwargs_and_values(tmp_path):
         main(["sweep", "--algos", "ppo", "--seeds", "0", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="drop --num-cpus"):
         main(["sweep", "--algos", "ppo", "--address", "auto", "--num-cpus", "2", "--out", str(tmp_path)])
+    # Refused before any training, not when the first trial or its evaluation fails.
+    for args, message in ((["--n-envs", "0"], "n_envs must be a positive int"),
+                          (["--seed-offset", "-1"], "seed_offset must be a non-negative int"),
+                          (["--env", "MountainCarContinuous-v0"], "env_id must be one of")):
+        with pytest.raises(SystemExit, match=message):
+            main(["sweep", "--algos", "ppo", *args, "--out", str(tmp_path)])
 
 
 def test_missing_ray_gives_install_hint(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` raise ImportError
+    earlier = tmp_path / "runs" / "ppo-seed0"
+    earlier.mkdir(parents=True)
     with pytest.raises(SystemExit, match=re.escape('pip install -e ".[rl,distributed]"')):
-        main(["sweep", "--algos", "ppo", "--seeds", "1", "--timesteps", "10", "--out", str(tmp_path)])
+        main(["sweep", "--algos", "ppo", "--seeds", "1", "--timesteps", "10", "--out", str(tmp_path),
+              "--overwrite"])
+    assert earlier.is_dir()  # a sweep that cannot start deletes nothing
 
 
 def test_existing_runs_are_not_overwritten_silently(tmp_path):

@@ -100,6 +100,20 @@ def test_eval_workers_from_the_command_line(tmp_path):
     assert [e["seed"] for e in episodes] == list(range(10_000, 10_020))
 
 
+def test_eval_bad_input_is_a_clear_error_not_a_traceback(tmp_path, capsys):
+    for args, message in ((["--workers", "0"], "workers must be a positive int"),
+                          (["--episodes", "0"], "episodes must be a positive int"),
+                          (["--layout", "nosuch"], "nosuch: no shipped layout"),
+                          (["--policy", str(tmp_path / "nothing")], "no policy file")):
+        assert main(["eval", "--policy", "pd", *args, "--out", str(tmp_path)]) == 2
+        assert f"fourws eval: error: {message}" in capsys.readouterr().err
+    for kwargs in ({"batch": 0}, {"episodes": 0}):
+        with pytest.raises(ValueError, match="must be a positive int"):
+            evaluate(make_policy("pd")[0], **{"episodes": 2, **kwargs})
+    with pytest.raises(ValueError, match="batch must be a positive int"):
+        evaluate_parallel("pd", episodes=2, batch=0)
+
+
 def test_demo_runs_headless_and_writes_figure(tmp_path, capsys):
     out = tmp_path / "demo.png"
     assert main(["demo", "--episodes", "2", "--out", str(out)]) == 0
