@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
 # Reproduce the CropRowNav-v1 and RowTracking-v1 numbers and figures of docs/results.md (section 6).
 # Training: three seeded PPO runs with the shipped v1 hyperparameters (fourws/rl/hyperparams/ppo.yml:
-# the paper's, with VecNormalize, 500k steps each), seed 0 shipped as ppo_croprownav_v1; for
-# comparison, three with the paper's hyperparameters unchanged (--set normalize=false, 2M steps)
-# and three with VecNormalize for 2M steps (their training-time evaluations show the decline
-# after 500k); one RowTracking-v1 run, shipped as ppo_rowtracking_v1. Evaluation: 420 episodes on seeds
-# 10000-10419, which training never sees (it evaluates on 50000+ and trains on 0-9999).
+# the paper's, with VecNormalize, the learning rate decayed linearly over 1M steps and an entropy
+# bonus); the one with the best safe success on 420 validation episodes (seeds 50000-50419) is
+# shipped as ppo_croprownav_v1. For comparison, three seeds each: without the entropy bonus;
+# with a constant learning rate for 500k steps (the shipped hyperparameters before) and
+# continued to 2M (their training-time evaluations show the decline after 500k); the paper's
+# hyperparameters unchanged (2M steps); one seed with a larger network; one RowTracking-v1 run, shipped as
+# ppo_rowtracking_v1. Evaluation: 420 episodes on seeds 10000-10419, which training and
+# selection never see (they evaluate on 50000+ and train on 0-9999).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 STAGE=${1:-all}   # train | eval | all
@@ -13,14 +16,20 @@ ENV=fourws/CropRowNav-v1
 SEEDS="0 1 2"
 
 if [ "$STAGE" != eval ]; then
+  T="fourws train --env $ENV --algo ppo"
+  CONSTANT="--set learning_rate=0.0003 --set ent_coef=0.0"  # the paper's constant rate, no entropy bonus
   for seed in $SEEDS; do
-    fourws train --env $ENV --algo ppo --seed "$seed" --eval-every 250000 --eval-episodes 100 \
+    $T --seed "$seed" --eval-every 100000 --eval-episodes 100 --out runs/v1-ent-seed"$seed"
+    $T --seed "$seed" --eval-every 100000 --eval-episodes 100 --set ent_coef=0.0 --out runs/v1-linlr-seed"$seed"
+    $T --seed "$seed" --eval-every 250000 --eval-episodes 100 $CONSTANT --timesteps 500000 \
       --out runs/v1-ppo-norm-seed"$seed"
-    fourws train --env $ENV --algo ppo --seed "$seed" --eval-every 250000 --eval-episodes 100 \
-      --set normalize=false --timesteps 2000000 --out runs/v1-ppo-seed"$seed"
-    fourws train --env $ENV --algo ppo --seed "$seed" --eval-every 250000 --eval-episodes 100 \
-      --timesteps 2000000 --out runs/v1-ppo-norm2m-seed"$seed"
+    $T --seed "$seed" --eval-every 250000 --eval-episodes 100 $CONSTANT --set normalize=false \
+      --timesteps 2000000 --out runs/v1-ppo-seed"$seed"
+    $T --seed "$seed" --eval-every 250000 --eval-episodes 100 $CONSTANT --timesteps 2000000 \
+      --out runs/v1-ppo-norm2m-seed"$seed"
   done
+  $T --seed 0 --eval-every 100000 --eval-episodes 100 --set ent_coef=0.0 \
+    --set 'policy_kwargs=dict(net_arch=[256, 256])' --out runs/v1-big-seed0
   # Other algorithms, one seed each, as tried (docs/results.md, section 6).
   for algo in sac td3; do
     fourws train --env $ENV --algo $algo --seed 0 --timesteps 60000 --out runs/v1-$algo-seed0
@@ -32,10 +41,15 @@ if [ "$STAGE" != eval ]; then
     python scripts/v1_learning_experiments.py --proximity 1 --seed "$seed" --out runs/v1-proximity-seed"$seed"
   done
   python scripts/v1_learning_experiments.py --seed 0 --out runs/v1-plain-seed0
-  # Trusted: our own run's VecNormalize pickle, read once and shipped as plain numbers.
-  fourws eval --env $ENV --policy runs/v1-ppo-norm-seed0 --trust --episodes 420 --seed 10000 \
-    --out runs/v1-ppo-norm-seed0/eval
-  fourws ship runs/v1-ppo-norm-seed0 --name ppo_croprownav_v1 --trust --eval runs/v1-ppo-norm-seed0/eval/results.json
+  # Model selection on validation episodes only; trusted: our own runs' VecNormalize pickles,
+  # read once and shipped as plain numbers.
+  for seed in $SEEDS; do
+    fourws eval --env $ENV --policy runs/v1-ent-seed"$seed" --trust --episodes 420 --seed 50000 \
+      --out runs/val-v1/v1-ent-seed"$seed"
+  done
+  BEST=$(python -c 'import json, sys; print(max(sys.argv[1:], key=lambda d: json.load(open(d + "/summary.json"))["safe_success_rate"]).split("/")[-1])' runs/val-v1/v1-ent-seed*)
+  fourws eval --env $ENV --policy runs/"$BEST" --trust --episodes 420 --seed 10000 --out runs/"$BEST"/eval
+  fourws ship runs/"$BEST" --name ppo_croprownav_v1 --trust --eval runs/"$BEST"/eval/results.json
   fourws train --env fourws/RowTracking-v1 --algo ppo --seed 0 --out runs/v1-row-ppo-seed0
   fourws eval --env fourws/RowTracking-v1 --policy runs/v1-row-ppo-seed0 --episodes 200 --seed 30000 \
     --out runs/v1-row-ppo-seed0/eval
@@ -45,7 +59,7 @@ fi
 if [ "$STAGE" != train ]; then
   E="fourws eval --env $ENV --episodes 420 --seed 10000 --workers 2"
   POLICIES="random heuristic pd"
-  for seed in $SEEDS; do POLICIES="$POLICIES runs/v1-ppo-norm-seed$seed runs/v1-ppo-seed$seed"; done
+  for seed in $SEEDS; do POLICIES="$POLICIES runs/v1-ent-seed$seed runs/v1-linlr-seed$seed runs/v1-ppo-norm-seed$seed runs/v1-ppo-seed$seed"; done
   E="$E --trust"  # the runs' own VecNormalize statistics
   for layout in potato_v1 potato potato_large maize basil; do
     for camera in geometric image; do
@@ -56,24 +70,27 @@ if [ "$STAGE" != train ]; then
     done
   done
   # What the cameras contribute: the track-error observations replaced by "nothing seen".
-  for policy in pd $(for seed in $SEEDS; do echo runs/v1-ppo-norm-seed$seed runs/v1-ppo-seed$seed; done); do
+  for policy in pd $(for seed in $SEEDS; do echo runs/v1-ent-seed$seed runs/v1-linlr-seed$seed runs/v1-ppo-norm-seed$seed runs/v1-ppo-seed$seed; done); do
     name=$(basename "$policy")
     for camera in geometric image; do
       $E --policy "$policy" --camera $camera --ablate track_error --out runs/eval-v1/$name-potato_v1-$camera-blind
     done
   done
-  for algo in sac td3; do $E --policy runs/v1-$algo-seed0 --out runs/eval-v1/v1-$algo-seed0-potato_v1-geometric; done
+  for run in v1-sac-seed0 v1-td3-seed0 v1-big-seed0; do
+    $E --policy runs/$run --out runs/eval-v1/$run-potato_v1-geometric
+  done
   # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras
   # altogether (track-error inputs blinded and no re-anchoring) to the learned policy.
   $E --policy pd --env-kwargs '{"row_anchoring": false}' --out runs/eval-v1-extra/pd-potato_v1-geometric-no-anchoring
-  for seed in $SEEDS; do
-    $E --policy runs/v1-ppo-norm-seed$seed --ablate track_error --env-kwargs '{"row_anchoring": false}' \
-      --out runs/eval-v1-extra/v1-ppo-norm-seed$seed-potato_v1-geometric-blind-no-anchoring
+  for run in $(for seed in $SEEDS; do echo v1-ent-seed$seed v1-linlr-seed$seed v1-ppo-norm-seed$seed; done); do
+    $E --policy runs/$run --ablate track_error --env-kwargs '{"row_anchoring": false}' \
+      --out runs/eval-v1-extra/$run-potato_v1-geometric-blind-no-anchoring
   done
   # The PD follower on images that look like the CRBD photographs (docs/sim_to_real.md).
   $E --policy pd --layout potato_crbd --camera image --out runs/eval-v1/pd-potato_crbd-image
   # Where the PD follower fails, and the two ways tried to make learning beat it (section 6).
   python scripts/v1_failure_analysis.py --json runs/v1_failures.json
+  fourws curves runs/v1-ent-seed0 runs/v1-ent-seed1 runs/v1-ent-seed2 --band minmax --out docs/img/v1_curves_ent.png
   fourws curves runs/v1-ppo-norm-seed0 runs/v1-ppo-norm-seed1 runs/v1-ppo-norm-seed2 --band minmax \
     --out docs/img/v1_curves_norm.png
   fourws eval --env fourws/RowTracking-v1 --policy p --episodes 200 --seed 30000 --out runs/eval-row-v1-p

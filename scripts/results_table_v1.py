@@ -21,13 +21,16 @@ from pathlib import Path
 import numpy as np
 
 ENV = "fourws/CropRowNav-v1"
+# Row labels of the training runs v1-NAME-seedS of scripts/reproduce_v1.sh.
+RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
+              "big": "PPO+VecNormalize, linear lr, 256×256", "ent": "PPO+VecNormalize, linear lr, entropy 0.01"}
 
 
 def _label(policy: str) -> str:
     name = Path(policy).name
     seed = re.fullmatch(r"v1-([\w-]+)-seed(\d+)", name)
     if seed:
-        algo = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize"}.get(seed.group(1), seed.group(1).upper())
+        algo = RUN_LABELS.get(seed.group(1), seed.group(1).upper())
         return f"{algo} seed {seed.group(2)}"
     return {"pd": "PD waypoint follower", "heuristic": "sign heuristic", "random": "random actions",
             "default": "PPO (shipped)"}.get(name, name)
@@ -69,7 +72,7 @@ def seed_table(summaries: list[dict]) -> str:
     """Mean and sample std over the seeds of each learned algorithm, per layout, camera and ablation."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for s in summaries:
-        m = re.fullmatch(r"([\w+]+) seed \d+( \(blind\))?", s["label"])
+        m = re.fullmatch(r"(.+) seed \d+( \(blind\))?", s["label"])
         if m:
             groups[(m.group(1) + (m.group(2) or ""), s["layout"], s["camera"])].append(s)
     lines = ["| policy | layout | camera | seeds | safe success, mean ± std | plants damaged / episode |",
@@ -83,16 +86,15 @@ def seed_table(summaries: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def figure(root: Path, out: Path, episodes: int = 4, seed: int = 10_000) -> Path:
-    """Trajectories of the same episodes under the heuristic, PD and the first learned run."""
+def figure(out: Path, episodes: int = 4, seed: int = 10_000) -> Path:
+    """Trajectories of the same episodes under the heuristic, PD and the shipped policy."""
     from matplotlib.figure import Figure
 
     from fourws.envs.spec import get_spec
     from fourws.rl.evaluation import evaluate, make_policy
     from fourws.viz.plotting import draw_field, save_figure
 
-    learned = sorted({s["policy"] for s in rows(root) if re.search(r"seed\d+$", s["policy"])})
-    policies = ["heuristic", "pd", *learned[:1]]
+    policies = ["heuristic", "pd", "default"]
     fig = Figure(figsize=(3.6 * episodes, 3.6 * len(policies)))
     config = get_spec(ENV).make_config()
     for r, policy in enumerate(policies):
@@ -124,7 +126,7 @@ def success_curves(groups: dict[str, list[Path]], out: Path) -> Path:
     from fourws.rl.sweep import aggregate_curves
     from fourws.viz.plotting import save_figure
 
-    fig = Figure(figsize=(7, 4.2))
+    fig = Figure(figsize=(7, 5.4))
     ax = fig.add_subplot()
     for k, (label, runs) in enumerate(groups.items()):
         curves = []
@@ -141,7 +143,8 @@ def success_curves(groups: dict[str, list[Path]], out: Path) -> Path:
     ax.set_ylabel("safe success (%), 100 evaluation episodes")
     ax.set_title("CropRowNav-v1: PPO during training")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14))
+    fig.tight_layout()
     return save_figure(fig, out)
 
 
@@ -160,12 +163,15 @@ def main() -> int:
     print()
     print(seed_table(summaries))
     if args.figure:
-        print(f"\nwrote {figure(Path(args.root), Path(args.figure))}")
+        print(f"\nwrote {figure(Path(args.figure))}")
     if args.curves:
         runs = Path(args.runs)
-        groups = {label: sorted(runs.glob(f"{prefix}-seed[0-9]*")) for label, prefix in (
-            ("PPO, paper hyperparameters", "v1-ppo"), ("PPO + VecNormalize (shipped, 500k)", "v1-ppo-norm"),
-            ("PPO + VecNormalize, continued", "v1-ppo-norm2m"))}
+        groups = {label: sorted(p.parent for p in runs.glob(f"{prefix}-seed[0-9]*/evaluations.csv"))
+                  for label, prefix in (
+            ("PPO, paper hyperparameters", "v1-ppo"), ("PPO + VecNormalize, constant lr, 500k", "v1-ppo-norm"),
+            ("PPO + VecNormalize, constant lr, continued", "v1-ppo-norm2m"),
+            ("PPO + VecNormalize, linear lr", "v1-linlr"),
+            ("PPO + VecNormalize, linear lr, entropy 0.01 (shipped)", "v1-ent"))}
         print(f"wrote {success_curves({k: v for k, v in groups.items() if v}, Path(args.curves))}")
     return 0
 

@@ -10,7 +10,7 @@
   disc is below ``--margin`` (m), so a near miss costs before a contact ends the
   episode. The shaping is a training wrapper; the evaluation uses the task's reward.
 
-Both use the shipped v1 PPO hyperparameters (the paper's, with VecNormalize) on training
+Both use the paper's PPO hyperparameters (a constant learning rate) with VecNormalize on training
 seeds (< 10000). Every ``--eval-every`` steps the deterministic policy is evaluated on
 the held-out episodes 10000-10419; the figures go to ``OUT/experiment.json``, with the
 model and the VecNormalize statistics beside it (docs/results.md, section 6).
@@ -151,8 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True)
     torch.set_num_threads(1)
 
-    # The shipped v1 section of fourws/rl/hyperparams/ppo.yml (the paper's values, VecNormalize).
-    hp = read_section(default_file("ppo"), ENV)
+    # The paper's values (the v0 section of fourws/rl/hyperparams/ppo.yml), as these experiments
+    # were run: v1's own section has since decayed its learning rate. VecNormalize is added below.
+    hp = read_section(default_file("ppo"), "fourws/CropRowNav-v0")
     venv = VecMonitor(BatchedVecEnv(hp["n_envs"], seed=args.seed, env_id=ENV), str(out / "monitor.csv"),
                       info_keywords=("is_success",))  # the task's own rewards
     if args.proximity:
