@@ -86,6 +86,12 @@ if [ "$STAGE" != train ]; then
     $E --policy runs/$run --ablate track_error --env-kwargs '{"row_anchoring": false}' \
       --out runs/eval-v1-extra/$run-potato_v1-geometric-blind-no-anchoring
   done
+  # The validation episodes (the shipped seeds' are evaluated before shipping) for the other
+  # PPO runs and the PD follower.
+  for policy in pd runs/v1-big-seed0 $(for seed in $SEEDS; do echo runs/v1-linlr-seed$seed runs/v1-ppo-norm-seed$seed; done); do
+    fourws eval --env $ENV --episodes 420 --seed 50000 --workers 2 --trust --policy "$policy" \
+      --out runs/val-v1/"$(basename "$policy")"
+  done
   # The PD follower on images that look like the CRBD photographs (docs/sim_to_real.md).
   $E --policy pd --layout potato_crbd --camera image --out runs/eval-v1/pd-potato_crbd-image
   # Where the PD follower fails, and the two ways tried to make learning beat it (section 6).
