@@ -14,6 +14,8 @@ cd "$(dirname "$0")/.."
 STAGE=${1:-all}   # train | eval | all
 ENV=fourws/CropRowNav-v1
 SEEDS="0 1 2"
+# runs/v1-GROUP-seedS for every seed of the groups given.
+runs() { for group in "$@"; do for seed in $SEEDS; do echo "runs/v1-$group-seed$seed"; done; done; }
 
 if [ "$STAGE" != eval ]; then
   T="fourws train --env $ENV --algo ppo"
@@ -58,8 +60,7 @@ fi
 
 if [ "$STAGE" != train ]; then
   E="fourws eval --env $ENV --episodes 420 --seed 10000 --workers 2"
-  POLICIES="random heuristic pd"
-  for seed in $SEEDS; do POLICIES="$POLICIES runs/v1-ent-seed$seed runs/v1-linlr-seed$seed runs/v1-ppo-norm-seed$seed runs/v1-ppo-seed$seed"; done
+  POLICIES="random heuristic pd $(runs ent linlr ppo-norm ppo)"
   E="$E --trust"  # the runs' own VecNormalize statistics
   for layout in potato_v1 potato potato_large maize basil; do
     for camera in geometric image; do
@@ -70,7 +71,7 @@ if [ "$STAGE" != train ]; then
     done
   done
   # What the cameras contribute: the track-error observations replaced by "nothing seen".
-  for policy in pd $(for seed in $SEEDS; do echo runs/v1-ent-seed$seed runs/v1-linlr-seed$seed runs/v1-ppo-norm-seed$seed runs/v1-ppo-seed$seed; done); do
+  for policy in pd $(runs ent linlr ppo-norm ppo); do
     name=$(basename "$policy")
     for camera in geometric image; do
       $E --policy "$policy" --camera $camera --ablate track_error --out runs/eval-v1/$name-potato_v1-$camera-blind
@@ -82,13 +83,13 @@ if [ "$STAGE" != train ]; then
   # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras
   # altogether (track-error inputs blinded and no re-anchoring) to the learned policy.
   $E --policy pd --env-kwargs '{"row_anchoring": false}' --out runs/eval-v1-extra/pd-potato_v1-geometric-no-anchoring
-  for run in $(for seed in $SEEDS; do echo v1-ent-seed$seed v1-linlr-seed$seed v1-ppo-norm-seed$seed; done); do
-    $E --policy runs/$run --ablate track_error --env-kwargs '{"row_anchoring": false}' \
-      --out runs/eval-v1-extra/$run-potato_v1-geometric-blind-no-anchoring
+  for policy in $(runs ent linlr ppo-norm); do
+    $E --policy "$policy" --ablate track_error --env-kwargs '{"row_anchoring": false}' \
+      --out runs/eval-v1-extra/"$(basename "$policy")"-potato_v1-geometric-blind-no-anchoring
   done
   # The validation episodes (the shipped seeds' are evaluated before shipping) for the other
   # PPO runs and the PD follower.
-  for policy in pd runs/v1-big-seed0 $(for seed in $SEEDS; do echo runs/v1-linlr-seed$seed runs/v1-ppo-norm-seed$seed; done); do
+  for policy in pd runs/v1-big-seed0 $(runs linlr ppo-norm); do
     fourws eval --env $ENV --episodes 420 --seed 50000 --workers 2 --trust --policy "$policy" \
       --out runs/val-v1/"$(basename "$policy")"
   done
@@ -96,11 +97,10 @@ if [ "$STAGE" != train ]; then
   $E --policy pd --layout potato_crbd --camera image --out runs/eval-v1/pd-potato_crbd-image
   # Where the PD follower fails, and the two ways tried to make learning beat it (section 6).
   python scripts/v1_failure_analysis.py --json runs/v1_failures.json
-  fourws curves runs/v1-ent-seed0 runs/v1-ent-seed1 runs/v1-ent-seed2 --band minmax --out docs/img/v1_curves_ent.png
-  fourws curves runs/v1-ppo-norm-seed0 runs/v1-ppo-norm-seed1 runs/v1-ppo-norm-seed2 --band minmax \
-    --out docs/img/v1_curves_norm.png
+  fourws curves $(runs ent) --band minmax --out docs/img/v1_curves_ent.png
+  fourws curves $(runs ppo-norm) --band minmax --out docs/img/v1_curves_norm.png
   fourws eval --env fourws/RowTracking-v1 --policy p --episodes 200 --seed 30000 --out runs/eval-row-v1-p
-  fourws curves runs/v1-ppo-seed0 runs/v1-ppo-seed1 runs/v1-ppo-seed2 --band minmax --out docs/img/v1_curves.png
+  fourws curves $(runs ppo) --band minmax --out docs/img/v1_curves.png
   python scripts/results_table_v1.py runs/eval-v1 --figure docs/img/v1_trajectories.png \
     --curves docs/img/v1_safe_success_training.png
 fi

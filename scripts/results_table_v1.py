@@ -153,7 +153,8 @@ def main() -> int:
     parser.add_argument("root", nargs="?", default="runs/eval-v1")
     parser.add_argument("--figure", default=None, help="also draw trajectories with damage marked into this PNG")
     parser.add_argument("--curves", default=None,
-                        help="also draw safe success during training of runs/v1-ppo*-seedS into this PNG")
+                        help="also draw safe success during training of the PPO runs (v1-GROUP-seedS under --runs) "
+                             "into this PNG")
     parser.add_argument("--runs", default="runs", help="where the training runs are (for --curves)")
     args = parser.parse_args()
     summaries = rows(Path(args.root))
