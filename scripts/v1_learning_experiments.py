@@ -10,13 +10,17 @@
   disc is below ``--margin`` (m), so a near miss costs before a contact ends the
   episode. The shaping is a training wrapper; the evaluation uses the task's reward.
 
-Both use the paper's PPO hyperparameters (a constant learning rate) with VecNormalize on training
-seeds (< 10000). Every ``--eval-every`` steps the deterministic policy is evaluated on
+PPO trains with VecNormalize on training seeds (< 10000), with ``--recipe paper``: the
+paper's hyperparameters (a constant learning rate; the first experiments) or ``--recipe v1``:
+the shipped CropRowNav-v1 ones (the learning rate decayed linearly to 0 over the run and an
+entropy bonus). Every ``--eval-every`` steps the deterministic policy is evaluated on
 the held-out episodes 10000-10419; the figures go to ``OUT/experiment.json``, with the
 model and the VecNormalize statistics beside it (docs/results.md, section 6).
 
     python scripts/v1_learning_experiments.py --residual 0.5 --seed 0 --out runs/v1-residual-seed0
     python scripts/v1_learning_experiments.py --proximity 1 --seed 0 --out runs/v1-proximity-seed0
+    python scripts/v1_learning_experiments.py --recipe v1 --residual 0.5 --timesteps 1000000 --seed 0 \
+        --out runs/v1-residual-ent-seed0
     python scripts/v1_learning_experiments.py --table runs/v1-residual-seed* runs/v1-proximity-seed*   # the table
 """
 
@@ -31,16 +35,19 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNormalize
 
 from fourws.envs.spec import get_spec
 from fourws.rl.controllers import WaypointPD
 from fourws.rl.evaluation import evaluate, wilson_interval
-from fourws.rl.hyperparams import default_file, read_section
+from fourws.rl.hyperparams import resolve
 from fourws.rl.sb3 import BatchedVecEnv
 from fourws.sim.robot import wheel_contact_points
 
 ENV = "fourws/CropRowNav-v1"
+# Whose section of fourws/rl/hyperparams/ppo.yml each --recipe trains with.
+RECIPES = {"paper": "fourws/CropRowNav-v0", "v1": ENV}
 
 
 class ResidualOnPD(VecEnvWrapper):
@@ -65,6 +72,22 @@ class ResidualOnPD(VecEnvWrapper):
         obs, reward, done, infos = self.venv.step_wait()
         self._obs = obs
         return obs, reward, done, infos
+
+
+class EvaluateAt(BaseCallback):
+    """Calls ``evaluate`` before the first rollout that starts at or after each of ``steps`` (timesteps)."""
+
+    def __init__(self, steps: list[int], evaluate) -> None:
+        super().__init__()
+        self.steps, self.evaluate = list(steps), evaluate
+
+    def _on_rollout_start(self) -> None:
+        if self.steps and self.num_timesteps >= self.steps[0]:
+            self.steps.pop(0)
+            self.evaluate()
+
+    def _on_step(self) -> bool:
+        return True
 
 
 def clearance(task, i: int) -> float:
@@ -101,7 +124,7 @@ class ProximityPenalty(VecEnvWrapper):
 
 def table(run_dirs: list[str]) -> str:
     """A markdown table of finished experiments: safe success on the test episodes at every evaluation
-    (every experiment is PPO with VecNormalize)."""
+    (every experiment is PPO with VecNormalize; the paper's hyperparameters unless the row says otherwise)."""
     runs = [json.loads((Path(d) / "experiment.json").read_text()) for d in run_dirs]
     steps = sorted({c["timesteps"] for r in runs for c in r["curve"]})
     # Evaluations fall a little past each multiple of --eval-every (whole rollouts): label them by it.
@@ -109,7 +132,8 @@ def table(run_dirs: list[str]) -> str:
              + " | last, 95 % CI |", "|---|---|" + "---|" * len(steps) + "---|"]
     for r in runs:
         name = (f"residual on PD, scale {r['residual']:g}" if r["residual"] else "PPO alone") + (
-            f", near-miss penalty {r['proximity']:g} within {r['margin']:g} m" if r["proximity"] else "")
+            f", near-miss penalty {r['proximity']:g} within {r['margin']:g} m" if r["proximity"] else "") + (
+            ", shipped v1 hyperparameters" if r.get("recipe", "paper") == "v1" else "")
         at = {c["timesteps"]: c["safe_success_rate"] for c in r["curve"]}
         last = r["curve"][-1]["safe_success_rate"]
         lo, hi = wilson_interval(round(last * r["episodes"]), r["episodes"])
@@ -134,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--margin", type=float, default=0.1, help="clearance below which it applies, m")
     parser.add_argument("--log-std-init", type=float, default=None,
                         help="initial log std of PPO's action noise (default -1 with --residual, else SB3's 0)")
+    parser.add_argument("--recipe", choices=tuple(RECIPES), default="paper",
+                        help="paper: the paper's PPO hyperparameters, as the first experiments were run (default); "
+                             "v1: the shipped CropRowNav-v1 ones")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timesteps", type=int, default=600_000)
     parser.add_argument("--eval-every", type=int, default=100_000)
@@ -151,19 +178,16 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True)
     torch.set_num_threads(1)
 
-    # The paper's values (the v0 section of fourws/rl/hyperparams/ppo.yml), as these experiments
-    # were run: v1's own section has since decayed its learning rate. VecNormalize is added below.
-    hp = read_section(default_file("ppo"), "fourws/CropRowNav-v0")
-    venv = VecMonitor(BatchedVecEnv(hp["n_envs"], seed=args.seed, env_id=ENV), str(out / "monitor.csv"),
+    hp = resolve("ppo", RECIPES[args.recipe])
+    venv = VecMonitor(BatchedVecEnv(hp.n_envs, seed=args.seed, env_id=ENV), str(out / "monitor.csv"),
                       info_keywords=("is_success",))  # the task's own rewards
     if args.proximity:
         venv = ProximityPenalty(venv, args.proximity, args.margin)
     if args.residual:
         venv = ResidualOnPD(venv, args.residual)
-    venv = VecNormalize(venv, gamma=hp["gamma"])
-    model = PPO(hp["policy"], venv, seed=args.seed, policy_kwargs={"log_std_init": log_std}, device="cpu", verbose=0,
-                **{k: hp[k] for k in ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
-                                      "clip_range")})
+    venv = VecNormalize(venv, gamma=hp.kwargs["gamma"])  # for both recipes, as the v1 section's normalize: true
+    model = PPO(hp.policy, venv, seed=args.seed, policy_kwargs={"log_std_init": log_std}, device="cpu", verbose=0,
+                **hp.build(torch))
     pd = WaypointPD(get_spec(ENV).make_config())
 
     def policy(obs: np.ndarray) -> np.ndarray:
@@ -173,18 +197,29 @@ def main(argv: list[str] | None = None) -> int:
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     curve = []
-    t0 = time.process_time()
-    while model.num_timesteps < args.timesteps:
-        model.learn(args.eval_every, reset_num_timesteps=False)
+
+    def evaluate_now() -> None:
         summary = evaluate(policy, args.episodes, 10_000, env_id=ENV, reset_policy=pd.reset).summary
         curve.append({"timesteps": int(model.num_timesteps), "safe_success_rate": summary["safe_success_rate"],
                       "mean_plants_damaged": summary["mean_plants_damaged"]})
         print(json.dumps(curve[-1]), flush=True)
+
+    # PPO learns in whole rollouts: each evaluation follows the first rollout that ends at least
+    # --eval-every steps after the previous one, and the run ends with the one at or past --timesteps
+    # (where the first experiments, run as successive learn(eval_every) calls, evaluated). One learn()
+    # call over all of them, so that a decaying learning rate falls to 0 once, at the end.
+    rollout = hp.kwargs["n_steps"] * hp.n_envs
+    ends = [0]
+    while ends[-1] < args.timesteps:
+        ends.append(-(-(ends[-1] + args.eval_every) // rollout) * rollout)
+    t0 = time.process_time()
+    model.learn(ends[-1], callback=EvaluateAt(ends[1:-1], evaluate_now))
+    evaluate_now()
     model.save(out / "model.zip")
     venv.save(str(out / "vecnormalize.pkl"))
     (out / "experiment.json").write_text(json.dumps({
         "command": "python scripts/v1_learning_experiments.py " + " ".join(argv),
-        "residual": args.residual, "proximity": args.proximity, "margin": args.margin, "log_std_init": log_std,
+        "recipe": args.recipe, "residual": args.residual, "proximity": args.proximity, "margin": args.margin, "log_std_init": log_std,
         "seed": args.seed, "episodes": args.episodes, "cpu_time_s": time.process_time() - t0, "curve": curve,
     }, indent=2))
     print(f"wrote {out / 'experiment.json'}")
