@@ -201,7 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     def evaluate_now() -> None:
         summary = evaluate(policy, args.episodes, 10_000, env_id=ENV, reset_policy=pd.reset).summary
         curve.append({"timesteps": int(model.num_timesteps), "safe_success_rate": summary["safe_success_rate"],
-                      "mean_plants_damaged": summary["mean_plants_damaged"]})
+                      "mean_plants_damaged": summary["mean_plants_damaged"],
+                      # the rate of the last update (SB3 sets it after each rollout, from the progress so far)
+                      "learning_rate": model.policy.optimizer.param_groups[0]["lr"]})
         print(json.dumps(curve[-1]), flush=True)
 
     # PPO learns in whole rollouts: each evaluation follows the first rollout that ends at least

@@ -68,3 +68,19 @@ def test_near_miss_clearance_is_the_disc_gap(tmp_path):
     gaps = [float(((w - xy) ** 2).sum() ** 0.5 - r - g.wheel_width / 2)
             for w in wheels for xy, r in zip(field.plant_xy, field.plant_radius)]
     assert le.clearance(task, 0) == pytest.approx(min(gaps), abs=1e-12)
+
+
+@pytest.mark.parametrize("recipe", ["paper", "v1"])
+def test_learning_experiments_decay_the_v1_learning_rate_once_over_the_whole_run(tmp_path, recipe):
+    le = _load("v1_learning_experiments")
+    out = tmp_path / recipe
+    # Three rollouts of 8 x 256 steps, evaluated after each.
+    assert le.main(["--recipe", recipe, "--residual", "0.5", "--timesteps", "6144", "--eval-every", "2048",
+                    "--episodes", "2", "--out", str(out)]) == 0
+    curve = json.loads((out / "experiment.json").read_text())["curve"]
+    assert [c["timesteps"] for c in curve] == [2048, 4096, 6144]
+    # SB3 sets the rate after each rollout from the progress left, 1 - t / 6144: the v1 section's
+    # lin_3e-4 gives 2e-4, 1e-4 and 0 (successive learn(2048) calls would give 0 every time);
+    # the paper's rate is constant.
+    expected = [2e-4, 1e-4, 0.0] if recipe == "v1" else [3e-4] * 3
+    assert [c["learning_rate"] for c in curve] == pytest.approx(expected, abs=1e-12)
