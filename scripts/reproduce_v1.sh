@@ -32,17 +32,23 @@ if [ "$STAGE" != eval ]; then
   done
   $T --seed 0 --eval-every 100000 --eval-episodes 100 --set ent_coef=0.0 \
     --set 'policy_kwargs=dict(net_arch=[256, 256])' --out runs/v1-big-seed0
-  # Other algorithms, one seed each, as tried (docs/results.md, section 6).
-  for algo in sac td3; do
-    fourws train --env $ENV --algo $algo --seed 0 --timesteps 60000 --out runs/v1-$algo-seed0
+  # Other algorithms, with their shipped defaults, as tried (docs/results.md, section 6).
+  for seed in $SEEDS; do
+    for algo in sac td3; do
+      fourws train --env $ENV --algo $algo --seed "$seed" --timesteps 60000 --out runs/v1-$algo-seed"$seed"
+    done
   done
   # Residual PPO on the PD follower, PPO with a near-miss penalty, and PPO alone through the
-  # same script (600k steps each, evaluated on the 420 test episodes every 100k).
+  # same script: the paper's hyperparameters for 600k steps, and the first two with the shipped
+  # v1 ones for 1M; evaluated on the 420 test episodes every 100k.
+  X="python scripts/v1_learning_experiments.py"
   for seed in $SEEDS; do
-    python scripts/v1_learning_experiments.py --residual 0.5 --seed "$seed" --out runs/v1-residual-seed"$seed"
-    python scripts/v1_learning_experiments.py --proximity 1 --seed "$seed" --out runs/v1-proximity-seed"$seed"
+    $X --residual 0.5 --seed "$seed" --out runs/v1-residual-seed"$seed"
+    $X --proximity 1 --seed "$seed" --out runs/v1-proximity-seed"$seed"
+    $X --recipe v1 --timesteps 1000000 --residual 0.5 --seed "$seed" --out runs/v1-residual-ent-seed"$seed"
+    $X --recipe v1 --timesteps 1000000 --proximity 1 --seed "$seed" --out runs/v1-proximity-ent-seed"$seed"
   done
-  python scripts/v1_learning_experiments.py --seed 0 --out runs/v1-plain-seed0
+  $X --seed 0 --out runs/v1-plain-seed0
   # Model selection on validation episodes only; trusted: our own runs' VecNormalize pickles,
   # read once and shipped as plain numbers.
   for seed in $SEEDS; do
@@ -77,8 +83,8 @@ if [ "$STAGE" != train ]; then
       $E --policy "$policy" --camera $camera --ablate track_error --out runs/eval-v1/$name-potato_v1-$camera-blind
     done
   done
-  for run in v1-sac-seed0 v1-td3-seed0 v1-big-seed0; do
-    $E --policy runs/$run --out runs/eval-v1/$run-potato_v1-geometric
+  for policy in $(runs sac td3) runs/v1-big-seed0; do
+    $E --policy "$policy" --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric
   done
   # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras
   # altogether (track-error inputs blinded and no re-anchoring) to the learned policy.
