@@ -5,13 +5,17 @@
 Each row is one `fourws eval --out DIR` (DIR/summary.json): safe success (goal reached, no plant
 damaged) with its 95 % Wilson interval, success, plants damaged per episode, and the paper's means
 over successful episodes. Learned policies trained with several seeds also get one row of mean and
-sample standard deviation over the seeds. ``--figure`` draws trajectories, damaged plants marked, of
-the same held-out episodes for the heuristic, the PD follower and the first learned run.
+sample standard deviation over the seeds. A third table pairs each seed of the shipped hyperparameters
+with the PD follower on the same episodes (DIR/episodes.csv): how many each one alone solves safely,
+and the exact McNemar p-value of the difference; then, per layout and camera, the episodes that at
+least one policy solves safely. ``--figure`` draws trajectories, damaged plants
+marked, of the same held-out episodes for the heuristic, the PD follower and the shipped policy.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import re
 import statistics
@@ -20,10 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from fourws.rl.evaluation import mcnemar_exact
+
 ENV = "fourws/CropRowNav-v1"
 # Row labels of the training runs v1-NAME-seedS of scripts/reproduce_v1.sh.
 RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
               "big": "PPO+VecNormalize, linear lr, 256×256", "ent": "PPO+VecNormalize, linear lr, entropy 0.01"}
+SHIPPED_GROUP = "ent"  # the shipped hyperparameters' runs
 
 
 def _label(policy: str) -> str:
@@ -49,6 +56,7 @@ def rows(root: Path) -> list[dict]:
     for path in sorted(root.glob("*/summary.json")):
         s = json.loads(path.read_text())
         s["label"] = _label(s["policy"]) + (" (blind)" if s.get("ablate") else "")
+        s["dir"] = path.parent
         out.append(s)
     return out
 
@@ -83,6 +91,59 @@ def seed_table(summaries: list[dict]) -> str:
         damage = statistics.fmean(s["mean_plants_damaged"] for s in ss)
         lines.append(f"| {algo} | {layout} | {camera} | {len(ss)} | {100 * statistics.fmean(rates):.1f} ± "
                      f"{100 * std:.1f} % | {damage:.2f} |")
+    return "\n".join(lines)
+
+
+def safe_by_seed(eval_dir: Path) -> dict[int, bool]:
+    """Episode seed -> goal reached with no plant damaged, from ``eval_dir/episodes.csv``."""
+    with (eval_dir / "episodes.csv").open() as f:
+        return {int(r["seed"]): r["success"] == "True" and int(r["plants_damaged"]) == 0 for r in csv.DictReader(f)}
+
+
+def paired_table(summaries: list[dict]) -> str:
+    """Each seed of the shipped hyperparameters against the PD follower on the same episodes, per
+    layout and camera: the episodes both, only one or neither solve safely, and the exact McNemar
+    p-value of the difference.
+
+    Raises:
+        ValueError: the two evaluations were not run on the same episode seeds.
+    """
+    pd = {(s["layout"], s["camera"]): s for s in summaries if s["label"] == "PD waypoint follower"}
+    lines = ["| policy | layout | camera | both safe | only the policy | only PD | neither "
+             "| difference | exact McNemar p |", "|---|---|---|---|---|---|---|---|---|"]
+    mine = [s for s in summaries if s["label"].startswith(RUN_LABELS[SHIPPED_GROUP] + " seed")
+            and not s.get("ablate") and (s["layout"], s["camera"]) in pd]
+    for s in sorted(mine, key=lambda s: (s["layout"] != "potato_v1", s["layout"], s["camera"], s["label"])):
+        other = pd[s["layout"], s["camera"]]
+        a, b = safe_by_seed(s["dir"]), safe_by_seed(other["dir"])
+        if a.keys() != b.keys():
+            raise ValueError(f"{s['dir']} and {other['dir']} were not evaluated on the same episodes")
+        only_a = sum(a[k] and not b[k] for k in a)
+        only_b = sum(b[k] and not a[k] for k in a)
+        both = sum(a[k] and b[k] for k in a)
+        lines.append(f"| {s['label']} | {s['layout']} | {s['camera']} | {both} | {only_a} | {only_b} "
+                     f"| {len(a) - both - only_a - only_b} | {100 * (only_a - only_b) / len(a):+.1f} points "
+                     f"| {mcnemar_exact(only_a, only_b):.2g} |")
+    return "\n".join(lines)
+
+
+def solved_by_any(summaries: list[dict]) -> str:
+    """Per layout and camera, the episodes that at least one policy evaluated there (not blinded)
+    solves safely: a measured lower bound on what a single policy could reach on them."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for s in summaries:
+        if not s.get("ablate"):
+            groups[(s["layout"], s["camera"])].append(s)
+    lines = []
+    for (layout, camera), ss in sorted(groups.items(), key=lambda kv: (kv[0][0] != "potato_v1", kv[0])):
+        solved: dict[int, bool] = {}
+        for s in ss:
+            for seed, safe in safe_by_seed(s["dir"]).items():
+                solved[seed] = solved.get(seed, False) or safe
+        never = sorted(seed for seed, safe in solved.items() if not safe)
+        lines.append(f"{layout}, {camera}: {sum(solved.values())} of {len(solved)} episodes solved safely by at "
+                     f"least one of {len(ss)} {'policy' if len(ss) == 1 else 'policies'}"
+                     + (f"; by none: {', '.join(map(str, never))}" if len(never) <= 12 else ""))
     return "\n".join(lines)
 
 
@@ -163,6 +224,10 @@ def main() -> int:
     print(table(summaries))
     print()
     print(seed_table(summaries))
+    print()
+    print(paired_table(summaries))
+    print()
+    print(solved_by_any(summaries))
     if args.figure:
         print(f"\nwrote {figure(Path(args.figure))}")
     if args.curves:

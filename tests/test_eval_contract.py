@@ -8,6 +8,7 @@ joins once it is registered and constructible, ``CropRowNav-v0`` is never skippe
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 from pathlib import Path
@@ -18,7 +19,7 @@ import pytest
 
 from fourws.apps.cli import main
 from fourws.envs.spec import get_spec
-from fourws.rl.evaluation import ablation_mask, evaluate, make_policy, wilson_interval
+from fourws.rl.evaluation import ablation_mask, evaluate, make_policy, mcnemar_exact, wilson_interval
 
 EPISODES = 6
 KEYS = {"episodes", "success_rate", "safe_success_rate", "mean_plants_damaged", "mean_distance_m",
@@ -173,3 +174,19 @@ def test_wilson_interval_hand_values():
     for bad in ((1, 0), (-1, 10), (11, 10)):
         with pytest.raises(ValueError):
             wilson_interval(*bad)
+
+
+def test_mcnemar_exact_is_the_chance_of_a_split_as_uneven_under_fair_coins():
+    # Every way n discordant episodes can fall to A or B, equally likely under the null: the
+    # p-value is the share of them at least as uneven as the one observed.
+    for n in range(0, 11):
+        splits = [sum(bits) for bits in itertools.product((0, 1), repeat=n)]
+        for only_a in range(n + 1):
+            observed = min(only_a, n - only_a)
+            share = sum(min(k, n - k) <= observed for k in splits) / len(splits)
+            assert mcnemar_exact(only_a, n - only_a) == pytest.approx(share), (only_a, n)
+    assert mcnemar_exact(5, 0) == 0.0625 and mcnemar_exact(0, 5) == 0.0625  # 2 / 32
+    assert mcnemar_exact(9, 1) == pytest.approx(22 / 1024)
+    for bad in ((-1, 3), (2.5, 1)):
+        with pytest.raises(ValueError, match="only_a"):
+            mcnemar_exact(*bad)

@@ -84,3 +84,39 @@ def test_learning_experiments_decay_the_v1_learning_rate_once_over_the_whole_run
     # the paper's rate is constant.
     expected = [2e-4, 1e-4, 0.0] if recipe == "v1" else [3e-4] * 3
     assert [c["learning_rate"] for c in curve] == pytest.approx(expected, abs=1e-12)
+
+
+def _fake_eval(root: Path, name: str, policy: str, outcomes: list[tuple[bool, int]], seed: int = 10_000) -> None:
+    """An eval directory as `fourws eval --out` writes it, reduced to what the tables read."""
+    d = root / name
+    d.mkdir(parents=True)
+    (d / "summary.json").write_text(json.dumps({"policy": policy, "layout": "potato_v1", "camera": "geometric",
+                                                "ablate": []}))
+    rows = ["episode,seed,success,plants_damaged"] + [
+        f"{i},{seed + i},{success},{damaged}" for i, (success, damaged) in enumerate(outcomes)]
+    (d / "episodes.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_paired_table_counts_each_episode_once_and_tests_the_discordant_ones(tmp_path):
+    rt = _load("results_table_v1")
+    # Episode by episode (safe = success with no plant damaged): the policy alone solves 3
+    # (one of PD's successes damaged a plant), PD alone 1, both 2, neither 1.
+    ppo = [(True, 0), (True, 0), (True, 0), (True, 0), (True, 0), (False, 0), (False, 1)]
+    pd = [(True, 0), (True, 0), (False, 1), (True, 1), (False, 0), (True, 0), (False, 0)]
+    _fake_eval(tmp_path, "a", "/runs/v1-ent-seed1", ppo)
+    _fake_eval(tmp_path, "b", "pd", pd)
+    _fake_eval(tmp_path, "c", "heuristic", [(False, 1)] * 6 + [(True, 0)])
+    summaries = rt.rows(tmp_path)
+    row = rt.paired_table(summaries).splitlines()[2]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[0] == "PPO+VecNormalize, linear lr, entropy 0.01 seed 1"
+    assert cells[3:7] == ["2", "3", "1", "1"]
+    assert cells[7] == f"+{100 * 2 / 7:.1f} points"
+    assert float(cells[8]) == pytest.approx(0.625, abs=0.01)  # 2 * (1 + 4) / 16, to 2 digits
+    assert len(rt.paired_table(summaries).splitlines()) == 3  # only the shipped group is paired
+    # Every episode is solved by someone: 10005 by PD alone, 10006 by the heuristic alone.
+    assert rt.solved_by_any(summaries) == ("potato_v1, geometric: 7 of 7 episodes solved safely by at least one "
+                                           "of 3 policies")
+    _fake_eval(tmp_path, "d", "/runs/v1-ent-seed2", ppo, seed=20_000)
+    with pytest.raises(ValueError, match="same episodes"):
+        rt.paired_table(rt.rows(tmp_path))

@@ -13,8 +13,9 @@ bits with the batch size, so results are bit-reproducible for a fixed ``batch``
 (``evaluate_parallel`` keeps the batches as they are). ``fourws eval --workers N``
 splits the episodes over N processes.
 
-Two additions for reports: :func:`wilson_interval` (95 % Wilson score intervals of the
-success rates) and :func:`ablate_policy` (``fourws eval --ablate``: named observation
+Additions for reports: :func:`wilson_interval` (95 % Wilson score intervals of the
+success rates), :func:`mcnemar_exact` (whether two policies' success rates on the same
+episodes differ) and :func:`ablate_policy` (``fourws eval --ablate``: named observation
 blocks replaced by their uninformative value before the policy sees them, to measure
 what the policy gets from them). :meth:`EvalResult.to_summary_json` writes the headline
 numbers (``summary.json``).
@@ -44,7 +45,7 @@ from fourws.rl.runs import atomic_path, atomic_write_text
 from fourws.sim.validation import ConfigError, check_int
 
 __all__ = ["EvalResult", "ablate_policy", "ablation_mask", "evaluate", "evaluate_parallel", "format_table",
-           "headline", "make_policy", "shipped_policy_path", "wilson_interval"]
+           "headline", "make_policy", "mcnemar_exact", "shipped_policy_path", "wilson_interval"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -77,6 +78,26 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == n else min(1.0, centre + half)
     return low, high
+
+
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """The two-sided exact McNemar p-value of two policies evaluated on the same episodes.
+
+    Only the discordant episodes count: ``only_a`` that policy A solved and B did not,
+    ``only_b`` the reverse. Under the hypothesis that both succeed equally often, each
+    discordant episode is A's with probability 1/2, so the p-value is twice the binomial
+    tail of the smaller count, ``2 * sum_{k <= min} C(n, k) / 2**n`` with ``n = only_a +
+    only_b``, capped at 1. Paired, it separates policies whose intervals overlap when
+    they fail on largely the same episodes (5 to 0 gives 0.0625; 9 to 1 gives 0.0215).
+
+    Raises:
+        ValueError: a count that is not an integer >= 0.
+    """
+    check_int("only_a", only_a, low=0)
+    check_int("only_b", only_b, low=0)
+    n = only_a + only_b
+    tail = sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1))
+    return min(1.0, 2 * tail / 2 ** n)
 
 
 def ablation_mask(env_id: str, config: Any, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
