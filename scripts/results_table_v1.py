@@ -141,7 +141,7 @@ def solved_by_any(summaries: list[dict]) -> str:
             for seed, safe in safe_by_seed(s["dir"]).items():
                 solved[seed] = solved.get(seed, False) or safe
         never = sorted(seed for seed, safe in solved.items() if not safe)
-        lines.append(f"{layout}, {camera}: {sum(solved.values())} of {len(solved)} episodes solved safely by at "
+        lines.append(f"* {layout}, {camera}: {sum(solved.values())} of {len(solved)} episodes solved safely by at "
                      f"least one of {len(ss)} {'policy' if len(ss) == 1 else 'policies'}"
                      + (f"; by none: {', '.join(map(str, never))}" if 0 < len(never) <= 12 else ""))
     return "\n".join(lines)

@@ -115,7 +115,7 @@ def test_paired_table_counts_each_episode_once_and_tests_the_discordant_ones(tmp
     assert float(cells[8]) == pytest.approx(0.625, abs=0.01)  # 2 * (1 + 4) / 16, to 2 digits
     assert len(rt.paired_table(summaries).splitlines()) == 3  # only the shipped group is paired
     # Every episode is solved by someone: 10005 by PD alone, 10006 by the heuristic alone.
-    assert rt.solved_by_any(summaries) == ("potato_v1, geometric: 7 of 7 episodes solved safely by at least one "
+    assert rt.solved_by_any(summaries) == ("* potato_v1, geometric: 7 of 7 episodes solved safely by at least one "
                                            "of 3 policies")
     _fake_eval(tmp_path, "d", "/runs/v1-ent-seed2", ppo, seed=20_000)
     with pytest.raises(ValueError, match="same episodes"):
