@@ -221,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     venv.save(str(out / "vecnormalize.pkl"))
     (out / "experiment.json").write_text(json.dumps({
         "command": "python scripts/v1_learning_experiments.py " + " ".join(argv),
-        "recipe": args.recipe, "residual": args.residual, "proximity": args.proximity, "margin": args.margin, "log_std_init": log_std,
+        "recipe": args.recipe, "residual": args.residual, "proximity": args.proximity, "margin": args.margin,
+        "log_std_init": log_std,
         "seed": args.seed, "episodes": args.episodes, "cpu_time_s": time.process_time() - t0, "curve": curve,
     }, indent=2))
     print(f"wrote {out / 'experiment.json'}")
