@@ -6,9 +6,10 @@
 # shipped as ppo_croprownav_v1. For comparison, three seeds each: without the entropy bonus;
 # with a constant learning rate for 500k steps (the shipped hyperparameters before) and
 # continued to 2M (their training-time evaluations show the decline after 500k); the paper's
-# hyperparameters unchanged (2M steps); one seed with a larger network; one RowTracking-v1 run, shipped as
-# ppo_rowtracking_v1. Evaluation: 420 episodes on seeds 10000-10419, which training and
-# selection never see (they evaluate on 50000+ and train on 0-9999).
+# hyperparameters unchanged (2M steps); with 32 robots; one seed with a larger network; SAC and
+# TD3; the experiments of scripts/v1_learning_experiments.py; one RowTracking-v1 run, shipped as
+# ppo_rowtracking_v1. Evaluation: 420 episodes on seeds 10000-10419, which training and selection
+# never see (they evaluate on 50000+ and train on 0-9999).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 STAGE=${1:-all}   # train | eval | all
@@ -32,21 +33,30 @@ if [ "$STAGE" != eval ]; then
   done
   $T --seed 0 --eval-every 100000 --eval-episodes 100 --set ent_coef=0.0 \
     --set 'policy_kwargs=dict(net_arch=[256, 256])' --out runs/v1-big-seed0
+  # The shipped hyperparameters with 32 robots stepped together (256 steps each: 8192 per update).
+  for seed in $SEEDS; do
+    $T --seed "$seed" --eval-every 100000 --eval-episodes 100 --set n_envs=32 --out runs/v1-envs32-seed"$seed"
+  done
   # Other algorithms, with their shipped defaults, as tried (docs/results.md, section 6).
   for seed in $SEEDS; do
     for algo in sac td3; do
       fourws train --env $ENV --algo $algo --seed "$seed" --timesteps 60000 --out runs/v1-$algo-seed"$seed"
     done
   done
+  # and one TD3 run for longer.
+  fourws train --env $ENV --algo td3 --seed 0 --timesteps 200000 --eval-every 50000 --eval-episodes 100 \
+    --out runs/v1-td3long-seed0
   # Residual PPO on the PD follower, PPO with a near-miss penalty, and PPO alone through the
   # same script: the paper's hyperparameters for 600k steps, and the first two with the shipped
-  # v1 ones for 1M; evaluated on the 420 test episodes every 100k.
+  # v1 ones for 1M, as is PPO warm-started by imitation of the PD follower; evaluated on the
+  # 420 test episodes every 100k.
   X="python scripts/v1_learning_experiments.py"
   for seed in $SEEDS; do
     $X --residual 0.5 --seed "$seed" --out runs/v1-residual-seed"$seed"
     $X --proximity 1 --seed "$seed" --out runs/v1-proximity-seed"$seed"
     $X --recipe v1 --timesteps 1000000 --residual 0.5 --seed "$seed" --out runs/v1-residual-ent-seed"$seed"
     $X --recipe v1 --timesteps 1000000 --proximity 1 --seed "$seed" --out runs/v1-proximity-ent-seed"$seed"
+    $X --recipe v1 --timesteps 1000000 --imitate 200000 --seed "$seed" --out runs/v1-imitate-ent-seed"$seed"
   done
   $X --seed 0 --out runs/v1-plain-seed0
   # Model selection on validation episodes only; trusted: our own runs' VecNormalize pickles,
@@ -83,7 +93,7 @@ if [ "$STAGE" != train ]; then
       $E --policy "$policy" --camera $camera --ablate track_error --out runs/eval-v1/$name-potato_v1-$camera-blind
     done
   done
-  for policy in $(runs sac td3) runs/v1-big-seed0; do
+  for policy in $(runs sac td3 envs32) runs/v1-td3long-seed0 runs/v1-big-seed0; do
     $E --policy "$policy" --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric
   done
   # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras

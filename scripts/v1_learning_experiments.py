@@ -1,4 +1,4 @@
-"""Two ways tried to make PPO beat the PD follower on CropRowNav-v1: residual learning and proximity shaping.
+"""Three ways tried to make PPO beat the PD follower on CropRowNav-v1: residual learning, proximity shaping, imitation.
 
 * ``--residual SCALE`` (residual policy learning: Silver et al. 2018, "Residual Policy
   Learning"; Johannink et al. 2019): the executed action is
@@ -9,6 +9,12 @@
   the smallest clearance ``c`` between a wheel's contact disc and a plant's bounding
   disc is below ``--margin`` (m), so a near miss costs before a contact ends the
   episode. The shaping is a training wrapper; the evaluation uses the task's reward.
+* ``--imitate STEPS`` (a warm start by behaviour cloning, as in DQfD/"PPO from
+  demonstrations" fine-tuning): the PD follower drives the training environments for
+  STEPS steps; PPO's action mean is regressed on its actions in the episodes it ends
+  safely, and PPO's value function on the discounted (normalised) returns of all finished
+  episodes; then PPO trains from there. Unlike ``--residual`` the network itself is the
+  policy, so it can leave the PD follower's behaviour wherever that pays.
 
 PPO trains with VecNormalize on training seeds (< 10000), with ``--recipe paper``: the
 paper's hyperparameters (a constant learning rate; the first experiments) or ``--recipe v1``:
@@ -21,6 +27,8 @@ model and the VecNormalize statistics beside it (docs/results.md, section 6).
     python scripts/v1_learning_experiments.py --proximity 1 --seed 0 --out runs/v1-proximity-seed0
     python scripts/v1_learning_experiments.py --recipe v1 --residual 0.5 --timesteps 1000000 --seed 0 \
         --out runs/v1-residual-ent-seed0
+    python scripts/v1_learning_experiments.py --recipe v1 --imitate 200000 --timesteps 1000000 --seed 0 \
+        --out runs/v1-imitate-ent-seed0
     python scripts/v1_learning_experiments.py --table runs/v1-residual-seed* runs/v1-proximity-seed*   # the table
 """
 
@@ -122,6 +130,74 @@ class ProximityPenalty(VecEnvWrapper):
         return obs, reward, done, infos
 
 
+def episode_targets(rewards: np.ndarray, dones: np.ndarray, wins: np.ndarray,
+                    gamma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per step of (T, N) step records of N robots: the discounted return to the end of the step's
+    episode, whether that episode ended in success, and whether it ended within the records.
+
+    ``dones[t, i]`` marks the last step of an episode and ``wins[t, i]`` its outcome
+    (read only there).
+    """
+    ret, win, finished = np.zeros(rewards.shape), np.zeros(rewards.shape, bool), np.zeros(rewards.shape, bool)
+    g, w, f = np.zeros(rewards.shape[1]), np.zeros(rewards.shape[1], bool), np.zeros(rewards.shape[1], bool)
+    for t in reversed(range(len(rewards))):  # backwards, so each step sees its episode's end
+        g = rewards[t] + gamma * g * ~dones[t]
+        w = np.where(dones[t], wins[t], w)
+        f = f | dones[t]
+        ret[t], win[t], finished[t] = g, w, f
+    return ret, win, finished
+
+
+def imitate_pd(model: PPO, venv: VecNormalize, steps: int, epochs: int, seed: int) -> dict:
+    """Warm-start ``model`` by behaviour cloning of the PD follower (see the module docstring).
+
+    The PD follower sees the raw observations; the regression uses them normalised with
+    the VecNormalize statistics of the end of the demonstrations (which it updates), and
+    rewards normalised likewise. Episodes still running at the end are left out.
+
+    Returns:
+        what was used: demonstration steps, finished and safely ended episodes, and the
+        final action (MSE, action units squared) and value losses.
+    """
+    pd = WaypointPD(get_spec(ENV).make_config())
+    n = venv.num_envs
+    venv.reset()
+    raw = venv.get_original_obs()
+    obs, acts, rews, dones, wins = [], [], [], [], []
+    for _ in range(-(-steps // n)):
+        a = pd(raw)
+        obs.append(raw)
+        acts.append(a)
+        _, _, done, infos = venv.step(a)
+        raw = venv.get_original_obs()
+        rews.append(venv.get_original_reward())
+        dones.append(done)
+        wins.append([bool(info["is_success"]) for info in infos])
+    done_all, win_all = np.asarray(dones), np.asarray(wins)
+    ret, win, finished = episode_targets(venv.normalize_reward(np.asarray(rews)), done_all, win_all, model.gamma)
+    x = torch.as_tensor(venv.normalize_obs(np.concatenate(obs)), dtype=torch.float32)
+    y = torch.as_tensor(np.clip(np.concatenate(acts), -1.0, 1.0), dtype=torch.float32)
+    returns = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
+    keep_v = torch.as_tensor(finished.reshape(-1))
+    keep_pi = torch.as_tensor((finished & win).reshape(-1))  # v1: a contact ends an episode, so a success is safe
+    policy = model.policy
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(seed)
+    for _ in range(epochs):
+        for idx in torch.randperm(len(x), generator=generator).split(256):
+            mean = policy.get_distribution(x[idx]).distribution.mean
+            value = policy.predict_values(x[idx]).flatten()
+            pi_w, v_w = keep_pi[idx].float(), keep_v[idx].float()
+            pi_loss = (((mean - y[idx]) ** 2).sum(-1) * pi_w).sum() / pi_w.sum().clamp(min=1.0)
+            v_loss = (((value - returns[idx]) ** 2) * v_w).sum() / v_w.sum().clamp(min=1.0)
+            optimizer.zero_grad()
+            (pi_loss + 0.5 * v_loss).backward()
+            optimizer.step()
+    return {"steps": len(obs) * n, "epochs": epochs, "episodes": int(done_all.sum()),
+            "safe_episodes": int((done_all & win_all).sum()),
+            "action_mse": pi_loss.item(), "value_mse": v_loss.item()}
+
+
 def table(run_dirs: list[str]) -> str:
     """A markdown table of finished experiments: safe success on the test episodes at every evaluation
     (every experiment is PPO with VecNormalize; the paper's hyperparameters unless the row says otherwise)."""
@@ -131,7 +207,9 @@ def table(run_dirs: list[str]) -> str:
     lines = ["| experiment | seed | " + " | ".join(f"{(t if t < 100_000 else round(t, -4)) / 1000:.0f}k" for t in steps)
              + " | last, 95 % CI |", "|---|---|" + "---|" * len(steps) + "---|"]
     for r in runs:
-        name = (f"residual on PD, scale {r['residual']:g}" if r["residual"] else "PPO alone") + (
+        name = (f"residual on PD, scale {r['residual']:g}" if r["residual"] else
+                f"PPO from imitation of PD ({r['imitation']['steps'] / 1000:.0f}k steps)" if r.get("imitation") else
+                "PPO alone") + (
             f", near-miss penalty {r['proximity']:g} within {r['margin']:g} m" if r["proximity"] else "") + (
             ", shipped v1 hyperparameters" if r.get("recipe", "paper") == "v1" else "")
         at = {c["timesteps"]: c["safe_success_rate"] for c in r["curve"]}
@@ -156,8 +234,12 @@ def main(argv: list[str] | None = None) -> int:
                              "(default 0: PPO alone)")
     parser.add_argument("--proximity", type=float, default=0.0, help="near-miss penalty weight (default 0: none)")
     parser.add_argument("--margin", type=float, default=0.1, help="clearance below which it applies, m")
+    parser.add_argument("--imitate", type=int, default=0,
+                        help="warm-start PPO by behaviour cloning of this many PD follower steps (default 0: none)")
+    parser.add_argument("--imitate-epochs", type=int, default=10, help="passes over the demonstrations")
     parser.add_argument("--log-std-init", type=float, default=None,
-                        help="initial log std of PPO's action noise (default -1 with --residual, else SB3's 0)")
+                        help="initial log std of PPO's action noise (default -1 with --residual or --imitate, "
+                             "else SB3's 0)")
     parser.add_argument("--recipe", choices=tuple(RECIPES), default="paper",
                         help="paper: the paper's PPO hyperparameters, as the first experiments were run (default); "
                              "v1: the shipped CropRowNav-v1 ones")
@@ -170,11 +252,14 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     if out.exists():
         parser.error(f"--out {out} exists: choose a new directory (nothing is overwritten)")
-    if not (args.residual >= 0 and args.proximity >= 0 and args.margin > 0):
-        parser.error("--residual and --proximity must be >= 0 and --margin > 0")
+    if not (args.residual >= 0 and args.proximity >= 0 and args.margin > 0 and args.imitate >= 0
+            and args.imitate_epochs >= 1):
+        parser.error("--residual, --proximity and --imitate must be >= 0, --margin > 0 and --imitate-epochs >= 1")
+    if args.residual and args.imitate:
+        parser.error("--imitate warm-starts PPO as the whole policy: it does not combine with --residual")
     if not (args.timesteps >= args.eval_every >= 1 and args.episodes >= 1):
         parser.error("need --timesteps >= --eval-every >= 1 and --episodes >= 1")
-    log_std = args.log_std_init if args.log_std_init is not None else (-1.0 if args.residual else 0.0)
+    log_std = args.log_std_init if args.log_std_init is not None else (-1.0 if args.residual or args.imitate else 0.0)
     out.mkdir(parents=True)
     torch.set_num_threads(1)
 
@@ -215,6 +300,11 @@ def main(argv: list[str] | None = None) -> int:
     while ends[-1] < args.timesteps:
         ends.append(-(-(ends[-1] + args.eval_every) // rollout) * rollout)
     t0 = time.process_time()
+    imitation = None
+    if args.imitate:
+        imitation = imitate_pd(model, venv, args.imitate, args.imitate_epochs, args.seed)
+        print(json.dumps(imitation), flush=True)
+        evaluate_now()
     model.learn(ends[-1], callback=EvaluateAt(ends[1:-1], evaluate_now))
     evaluate_now()
     model.save(out / "model.zip")
@@ -222,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "experiment.json").write_text(json.dumps({
         "command": "python scripts/v1_learning_experiments.py " + " ".join(argv),
         "recipe": args.recipe, "residual": args.residual, "proximity": args.proximity, "margin": args.margin,
-        "log_std_init": log_std,
+        "imitation": imitation, "log_std_init": log_std,
         "seed": args.seed, "episodes": args.episodes, "cpu_time_s": time.process_time() - t0, "curve": curve,
     }, indent=2))
     print(f"wrote {out / 'experiment.json'}")

@@ -2,8 +2,10 @@
 
 import argparse
 import json
+import pickle
 import subprocess
 import sys
+import zipfile
 
 import numpy as np
 import pytest
@@ -29,6 +31,24 @@ def test_short_training_writes_a_model_that_loads_and_acts(tiny_run):
     action, _ = model.predict(np.zeros((3, model.observation_space.shape[0]), dtype=np.float32), deterministic=True)
     assert action.shape == (3, 1)
     assert (tiny_run / "monitor.csv").read_text().count("\n") > 2
+
+
+def test_training_on_the_cpu_is_deterministic_given_the_seed(tmp_path):
+    # docs/reproduce.md rests on this: a seed's run, repeated, gives the same weights and
+    # the same VecNormalize statistics (the v1 section normalises).
+    runs = [train("ppo", env_id="fourws/CropRowNav-v1", timesteps=2048, seed=4, out=tmp_path / name,
+                  progress_bar=False) for name in ("a", "b")]
+    with zipfile.ZipFile(runs[0]) as a, zipfile.ZipFile(runs[1]) as b:
+        assert a.read("policy.pth") == b.read("policy.pth")
+    other = train("ppo", env_id="fourws/CropRowNav-v1", timesteps=2048, seed=5, out=tmp_path / "c",
+                  progress_bar=False)
+    with zipfile.ZipFile(runs[0]) as a, zipfile.ZipFile(other) as c:
+        assert a.read("policy.pth") != c.read("policy.pth")  # the comparison can tell runs apart
+    stats = [pickle.loads(  # the test's own files
+        (r.parent / "vecnormalize.pkl").read_bytes()).obs_rms for r in runs]
+    assert stats[0].count == stats[1].count > 0
+    np.testing.assert_array_equal(stats[0].mean, stats[1].mean)
+    np.testing.assert_array_equal(stats[0].var, stats[1].var)
 
 
 def test_missing_or_corrupted_policy_gives_clear_error(tmp_path):

@@ -37,20 +37,69 @@ def test_failure_analysis_counts_the_episodes_the_evaluation_counts(tmp_path, ca
     assert "| configuration | where | when | episodes |" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("knob", [["--residual", "0.5"], ["--proximity", "1"]])
+@pytest.mark.parametrize("knob", [["--residual", "0.5"], ["--proximity", "1"], ["--imitate", "512"]])
 def test_learning_experiments_run_write_their_curve_and_never_overwrite(tmp_path, capsys, knob):
     le = _load("v1_learning_experiments")
     out = tmp_path / "run"
     args = [*knob, "--timesteps", "2048", "--eval-every", "2048", "--episodes", "3", "--out", str(out)]
     assert le.main(args) == 0
     result = json.loads((out / "experiment.json").read_text())
-    assert [c["timesteps"] for c in result["curve"]] == [2048]
+    # A warm start is evaluated before PPO's first step too.
+    assert [c["timesteps"] for c in result["curve"]] == ([0, 2048] if knob[0] == "--imitate" else [2048])
     assert 0.0 <= result["curve"][0]["safe_success_rate"] <= 1.0
     assert (out / "model.zip").is_file() and (out / "vecnormalize.pkl").is_file()
-    assert "| experiment | seed | 2k |" in le.table([str(out)])
+    assert "| 2k | last, 95 % CI |" in le.table([str(out)])
     with pytest.raises(SystemExit):
         le.main(args)  # --out exists: refused
     assert "exists" in capsys.readouterr().err
+
+
+def test_imitation_targets_are_each_steps_discounted_return_and_episode_outcome():
+    le = _load("v1_learning_experiments")
+    import numpy as np
+
+    # One robot: an episode of two steps that succeeds, one of one step that fails, and one
+    # still running; gamma 0.5. By hand: G = r_t + 0.5 G_{t+1} within an episode.
+    rewards = np.array([[1.0], [2.0], [-4.0], [8.0], [16.0]])
+    dones = np.array([[False], [True], [True], [False], [False]])
+    wins = np.array([[False], [True], [False], [False], [False]])
+    ret, win, finished = le.episode_targets(rewards, dones, wins, 0.5)
+    assert ret[:, 0].tolist() == [2.0, 2.0, -4.0, 16.0, 16.0]
+    assert win[:, 0].tolist() == [True, True, False, False, False]
+    assert finished[:, 0].tolist() == [True, True, True, False, False]
+
+
+def test_imitation_fits_ppos_action_mean_to_the_pd_follower(tmp_path):
+    le = _load("v1_learning_experiments")
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from fourws.rl.sb3 import BatchedVecEnv
+
+    venv = VecNormalize(VecMonitor(BatchedVecEnv(4, seed=3, env_id=le.ENV)))
+    model = PPO("MlpPolicy", venv, seed=3, device="cpu", n_steps=64)
+
+    def gap(model: PPO) -> float:
+        """Mean squared gap (action units) of the action mean to the PD follower on fresh PD-driven states."""
+        pd = le.WaypointPD(le.get_spec(le.ENV).make_config())
+        venv.training = False
+        venv.reset()
+        gaps = []
+        for _ in range(50):
+            raw = venv.get_original_obs()
+            a = np.clip(pd(raw), -1.0, 1.0)
+            mean = model.policy.get_distribution(torch.as_tensor(venv.normalize_obs(raw))).distribution.mean
+            gaps.append(float(((mean.detach().numpy() - a) ** 2).mean()))
+            venv.step(a)
+        venv.training = True
+        return float(np.mean(gaps))
+
+    untrained = PPO("MlpPolicy", venv, seed=3, device="cpu", n_steps=64)
+    info = le.imitate_pd(model, venv, 2000, 20, seed=0)
+    assert info["steps"] == 2000 and 0 <= info["safe_episodes"] <= info["episodes"]
+    assert gap(model) < 0.2 * gap(untrained)
 
 
 def test_near_miss_clearance_is_the_disc_gap(tmp_path):
