@@ -6,7 +6,7 @@
 # shipped as ppo_croprownav_v1. For comparison, three seeds each: without the entropy bonus;
 # with a constant learning rate for 500k steps (the shipped hyperparameters before) and
 # continued to 2M (their training-time evaluations show the decline after 500k); the paper's
-# hyperparameters unchanged (2M steps); with 32 robots; one seed with a larger network; SAC and
+# hyperparameters unchanged (2M steps); with 32, 64 and 128 robots; one seed with a larger network; SAC and
 # TD3; the experiments of scripts/v1_learning_experiments.py; one RowTracking-v1 run, shipped as
 # ppo_rowtracking_v1. Evaluation: 420 episodes on seeds 10000-10419, which training and selection
 # never see (they evaluate on 50000+ and train on 0-9999).
@@ -33,9 +33,12 @@ if [ "$STAGE" != eval ]; then
   done
   $T --seed 0 --eval-every 100000 --eval-episodes 100 --set ent_coef=0.0 \
     --set 'policy_kwargs=dict(net_arch=[256, 256])' --out runs/v1-big-seed0
-  # The shipped hyperparameters with 32 robots stepped together (256 steps each: 8192 per update).
+  # The shipped hyperparameters with more robots stepped together (256 steps each: 8192, 16384
+  # or 32768 per update).
   for seed in $SEEDS; do
-    $T --seed "$seed" --eval-every 100000 --eval-episodes 100 --set n_envs=32 --out runs/v1-envs32-seed"$seed"
+    for n in 32 64 128; do
+      $T --seed "$seed" --eval-every 100000 --eval-episodes 100 --set n_envs=$n --out runs/v1-envs$n-seed"$seed"
+    done
   done
   # Other algorithms, with their shipped defaults, as tried (docs/results.md, section 6).
   for seed in $SEEDS; do
@@ -93,8 +96,11 @@ if [ "$STAGE" != train ]; then
       $E --policy "$policy" --camera $camera --ablate track_error --out runs/eval-v1/$name-potato_v1-$camera-blind
     done
   done
-  for policy in $(runs sac td3 envs32) runs/v1-td3long-seed0 runs/v1-big-seed0; do
+  for policy in $(runs sac td3 envs32 envs64 envs128) runs/v1-td3long-seed0 runs/v1-big-seed0; do
     $E --policy "$policy" --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric
+  done
+  for policy in $(runs envs32 envs64 envs128); do
+    $E --policy "$policy" --ablate track_error --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric-blind
   done
   # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras
   # altogether (track-error inputs blinded and no re-anchoring) to the learned policy.
@@ -105,7 +111,7 @@ if [ "$STAGE" != train ]; then
   done
   # The validation episodes (the shipped seeds' are evaluated before shipping) for the other
   # PPO runs and the PD follower.
-  for policy in pd runs/v1-big-seed0 $(runs linlr ppo-norm); do
+  for policy in pd runs/v1-big-seed0 $(runs linlr ppo-norm envs32 envs64 envs128); do
     fourws eval --env $ENV --episodes 420 --seed 50000 --workers 2 --trust --policy "$policy" \
       --out runs/val-v1/"$(basename "$policy")"
   done

@@ -30,7 +30,9 @@ ENV = "fourws/CropRowNav-v1"
 # Row labels of the training runs v1-NAME-seedS of scripts/reproduce_v1.sh.
 RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
               "big": "PPO+VecNormalize, linear lr, 256×256", "ent": "PPO+VecNormalize, linear lr, entropy 0.01",
-              "envs32": "PPO+VecNormalize, linear lr, entropy 0.01, 32 robots", "td3long": "TD3, 200k steps"}
+              "envs32": "PPO+VecNormalize, linear lr, entropy 0.01, 32 robots",
+              "envs64": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots",
+              "envs128": "PPO+VecNormalize, linear lr, entropy 0.01, 128 robots", "td3long": "TD3, 200k steps"}
 SHIPPED_GROUP = "ent"  # the shipped hyperparameters' runs
 
 

@@ -9,11 +9,10 @@
   the smallest clearance ``c`` between a wheel's contact disc and a plant's bounding
   disc is below ``--margin`` (m), so a near miss costs before a contact ends the
   episode. The shaping is a training wrapper; the evaluation uses the task's reward.
-* ``--imitate STEPS`` (a warm start by behaviour cloning, as in DQfD/"PPO from
-  demonstrations" fine-tuning): the PD follower drives the training environments for
-  STEPS steps; PPO's action mean is regressed on its actions in the episodes it ends
-  safely, and PPO's value function on the discounted (normalised) returns of all finished
-  episodes; then PPO trains from there. Unlike ``--residual`` the network itself is the
+* ``--imitate STEPS`` (a warm start by behaviour cloning, then fine-tuning by RL): the
+  PD follower drives the training environments for STEPS steps; PPO's action mean is
+  regressed on its actions in the episodes it ends safely, and PPO's value function on
+  the discounted (normalised) returns of all finished episodes; then PPO trains from there. Unlike ``--residual`` the network itself is the
   policy, so it can leave the PD follower's behaviour wherever that pays.
 
 PPO trains with VecNormalize on training seeds (< 10000), with ``--recipe paper``: the
