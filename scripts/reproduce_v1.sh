@@ -105,7 +105,7 @@ if [ "$STAGE" != train ]; then
   # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras
   # altogether (track-error inputs blinded and no re-anchoring) to the learned policy.
   $E --policy pd --env-kwargs '{"row_anchoring": false}' --out runs/eval-v1-extra/pd-potato_v1-geometric-no-anchoring
-  for policy in $(runs ent linlr ppo-norm); do
+  for policy in $(runs ent linlr ppo-norm envs64); do
     $E --policy "$policy" --ablate track_error --env-kwargs '{"row_anchoring": false}' \
       --out runs/eval-v1-extra/"$(basename "$policy")"-potato_v1-geometric-blind-no-anchoring
   done

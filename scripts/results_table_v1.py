@@ -240,7 +240,8 @@ def main() -> int:
             ("PPO, paper hyperparameters", "v1-ppo"), ("PPO + VecNormalize, constant lr, 500k", "v1-ppo-norm"),
             ("PPO + VecNormalize, constant lr, continued", "v1-ppo-norm2m"),
             ("PPO + VecNormalize, linear lr", "v1-linlr"),
-            ("PPO + VecNormalize, linear lr, entropy 0.01 (shipped)", "v1-ent"))}
+            ("PPO + VecNormalize, linear lr, entropy 0.01 (shipped)", "v1-ent"),
+            ("the same with 64 robots", "v1-envs64"))}
         print(f"wrote {success_curves({k: v for k, v in groups.items() if v}, Path(args.curves))}")
     return 0
 
