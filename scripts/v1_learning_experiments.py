@@ -152,7 +152,8 @@ def imitate_pd(model: PPO, venv: VecNormalize, steps: int, epochs: int, seed: in
 
     The PD follower sees the raw observations; the regression uses them normalised with
     the VecNormalize statistics of the end of the demonstrations (which it updates), and
-    rewards normalised likewise. Episodes still running at the end are left out.
+    rewards normalised likewise. Episodes still running at the end are left out. The
+    demonstrations are the first episodes of the run's ``monitor.csv``.
 
     Returns:
         what was used: demonstration steps, finished and safely ended episodes, and the
