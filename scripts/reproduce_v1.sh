@@ -6,9 +6,9 @@
 # shipped as ppo_croprownav_v1. For comparison, three seeds each: without the entropy bonus;
 # with a constant learning rate for 500k steps (the shipped hyperparameters before) and
 # continued to 2M (their training-time evaluations show the decline after 500k); the paper's
-# hyperparameters unchanged (2M steps); with 32, 64 and 128 robots; one seed with a larger network; SAC and
-# TD3; the experiments of scripts/v1_learning_experiments.py; one RowTracking-v1 run, shipped as
-# ppo_rowtracking_v1. Evaluation: 420 episodes on seeds 10000-10419, which training and selection
+# hyperparameters unchanged (2M steps); with 32, 64 and 128 robots; one seed with a larger
+# network; SAC and TD3; the experiments of scripts/v1_learning_experiments.py; one RowTracking-v1
+# run, shipped as ppo_rowtracking_v1. Evaluation: 420 episodes on seeds 10000-10419, which training and selection
 # never see (they evaluate on 50000+ and train on 0-9999).
 set -euo pipefail
 cd "$(dirname "$0")/.."
