@@ -5,6 +5,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fourws.rl.evaluation import evaluate, make_policy
@@ -56,8 +57,6 @@ def test_learning_experiments_run_write_their_curve_and_never_overwrite(tmp_path
 
 def test_imitation_targets_are_each_steps_discounted_return_and_episode_outcome():
     le = _load("v1_learning_experiments")
-    import numpy as np
-
     # One robot: an episode of two steps that succeeds, one of one step that fails, and one
     # still running; gamma 0.5. By hand: G = r_t + 0.5 G_{t+1} within an episode.
     rewards = np.array([[1.0], [2.0], [-4.0], [8.0], [16.0]])
@@ -69,9 +68,8 @@ def test_imitation_targets_are_each_steps_discounted_return_and_episode_outcome(
     assert finished[:, 0].tolist() == [True, True, True, False, False]
 
 
-def test_imitation_fits_ppos_action_mean_to_the_pd_follower(tmp_path):
+def test_imitation_fits_ppos_action_mean_to_the_pd_follower():
     le = _load("v1_learning_experiments")
-    import numpy as np
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -100,6 +98,14 @@ def test_imitation_fits_ppos_action_mean_to_the_pd_follower(tmp_path):
     info = le.imitate_pd(model, venv, 2000, 20, seed=0)
     assert info["steps"] == 2000 and 0 <= info["safe_episodes"] <= info["episodes"]
     assert gap(model) < 0.2 * gap(untrained)
+
+
+def test_imitation_does_not_combine_with_a_residual(tmp_path, capsys):
+    le = _load("v1_learning_experiments")
+    with pytest.raises(SystemExit):
+        le.main(["--imitate", "512", "--residual", "0.5", "--out", str(tmp_path / "run")])
+    assert "does not combine with --residual" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before any work
 
 
 def test_near_miss_clearance_is_the_disc_gap(tmp_path):
