@@ -6,7 +6,8 @@ Each row is one `fourws eval --out DIR` (DIR/summary.json): safe success (goal r
 damaged) with its 95 % Wilson interval, success, plants damaged per episode, and the paper's means
 over successful episodes. Learned policies trained with several seeds also get one row of mean and
 sample standard deviation over the seeds. A third table pairs each seed of the shipped hyperparameters
-with the PD follower on the same episodes (DIR/episodes.csv): how many each one alone solves safely,
+(and of the same with the paper's 8 robots) with the PD follower on the same episodes
+(DIR/episodes.csv): how many each one alone solves safely,
 and the exact McNemar p-value of the difference; then, per layout and camera, the episodes that at
 least one policy solves safely. ``--figure`` draws trajectories, damaged plants
 marked, of the same held-out episodes for the heuristic, the PD follower and the shipped policy.
@@ -29,11 +30,15 @@ from fourws.rl.evaluation import mcnemar_exact
 ENV = "fourws/CropRowNav-v1"
 # Row labels of the training runs v1-NAME-seedS of scripts/reproduce_v1.sh.
 RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
-              "big": "PPO+VecNormalize, linear lr, 256×256", "ent": "PPO+VecNormalize, linear lr, entropy 0.01",
+              "big": "PPO+VecNormalize, linear lr, 256×256",
+              "ent": "PPO+VecNormalize, linear lr, entropy 0.01, 8 robots",
               "envs32": "PPO+VecNormalize, linear lr, entropy 0.01, 32 robots",
               "envs64": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots",
-              "envs128": "PPO+VecNormalize, linear lr, entropy 0.01, 128 robots", "td3long": "TD3, 200k steps"}
-SHIPPED_GROUP = "ent"  # the shipped hyperparameters' runs
+              "envs128": "PPO+VecNormalize, linear lr, entropy 0.01, 128 robots",
+              "envs64-2m": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots, 2M steps",
+              "td3long": "TD3, 200k steps"}
+# Paired with the PD follower: the shipped hyperparameters' runs, and the same with the paper's 8 robots.
+PAIRED_GROUPS = ("envs64", "ent")
 
 
 def _label(policy: str) -> str:
@@ -44,6 +49,11 @@ def _label(policy: str) -> str:
         return f"{algo} seed {seed.group(2)}"
     return {"pd": "PD waypoint follower", "heuristic": "sign heuristic", "random": "random actions",
             "default": "PPO (shipped)"}.get(name, name)
+
+
+def _natural(label: str) -> list:
+    """Sort key that orders the numbers in a label by value ("32 robots" before "128 robots")."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", label)]
 
 
 def _pct(x: float | None) -> str:
@@ -70,7 +80,7 @@ def table(summaries: list[dict]) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     order = {"random actions": 0, "sign heuristic": 1, "PD waypoint follower": 2}
     key = (lambda s: (s["layout"] != "potato_v1", s["layout"], s["camera"], bool(s.get("ablate")),
-                      order.get(s["label"].replace(" (blind)", ""), 3), s["label"]))
+                      order.get(s["label"].replace(" (blind)", ""), 3), _natural(s["label"])))
     for s in sorted(summaries, key=key):
         lo, hi = s["safe_success_rate_ci95"]
         lines.append(f"| {s['label']} | {s['layout']} | {s['camera']} | {_pct(s['safe_success_rate'])} "
@@ -88,7 +98,8 @@ def seed_table(summaries: list[dict]) -> str:
             groups[(m.group(1) + (m.group(2) or ""), s["layout"], s["camera"])].append(s)
     lines = ["| policy | layout | camera | seeds | safe success, mean ± std | plants damaged / episode |",
              "|---|---|---|---|---|---|"]
-    for (algo, layout, camera), ss in sorted(groups.items(), key=lambda kv: (kv[0][1] != "potato_v1", kv[0])):
+    for (algo, layout, camera), ss in sorted(groups.items(), key=lambda kv: (kv[0][1] != "potato_v1",
+                                                                             _natural(kv[0][0]), kv[0][1:])):
         rates = [s["safe_success_rate"] for s in ss]
         std = statistics.stdev(rates) if len(rates) > 1 else 0.0
         damage = statistics.fmean(s["mean_plants_damaged"] for s in ss)
@@ -104,7 +115,7 @@ def safe_by_seed(eval_dir: Path) -> dict[int, bool]:
 
 
 def paired_table(summaries: list[dict]) -> str:
-    """Each seed of the shipped hyperparameters against the PD follower on the same episodes, per
+    """Each seed of :data:`PAIRED_GROUPS` against the PD follower on the same episodes, per
     layout and camera: the episodes both, only one or neither solve safely, and the exact McNemar
     p-value of the difference.
 
@@ -114,9 +125,9 @@ def paired_table(summaries: list[dict]) -> str:
     pd = {(s["layout"], s["camera"]): s for s in summaries if s["label"] == "PD waypoint follower"}
     lines = ["| policy | layout | camera | both safe | only the policy | only PD | neither "
              "| difference | exact McNemar p |", "|---|---|---|---|---|---|---|---|---|"]
-    mine = [s for s in summaries if s["label"].startswith(RUN_LABELS[SHIPPED_GROUP] + " seed")
+    mine = [s for s in summaries if any(s["label"].startswith(RUN_LABELS[g] + " seed") for g in PAIRED_GROUPS)
             and not s.get("ablate") and (s["layout"], s["camera"]) in pd]
-    for s in sorted(mine, key=lambda s: (s["layout"] != "potato_v1", s["layout"], s["camera"], s["label"])):
+    for s in sorted(mine, key=lambda s: (s["layout"] != "potato_v1", s["layout"], s["camera"], _natural(s["label"]))):
         other = pd[s["layout"], s["camera"]]
         a, b = safe_by_seed(s["dir"]), safe_by_seed(other["dir"])
         if a.keys() != b.keys():
@@ -240,8 +251,9 @@ def main() -> int:
             ("PPO, paper hyperparameters", "v1-ppo"), ("PPO + VecNormalize, constant lr, 500k", "v1-ppo-norm"),
             ("PPO + VecNormalize, constant lr, continued", "v1-ppo-norm2m"),
             ("PPO + VecNormalize, linear lr", "v1-linlr"),
-            ("PPO + VecNormalize, linear lr, entropy 0.01 (shipped)", "v1-ent"),
-            ("the same with 64 robots", "v1-envs64"))}
+            ("PPO + VecNormalize, linear lr, entropy 0.01", "v1-ent"),
+            ("the same with 64 robots (shipped)", "v1-envs64"),
+            ("the same with 64 robots, 2M steps", "v1-envs64-2m"))}
         print(f"wrote {success_curves({k: v for k, v in groups.items() if v}, Path(args.curves))}")
     return 0
 

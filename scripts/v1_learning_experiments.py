@@ -12,22 +12,24 @@
 * ``--imitate STEPS`` (a warm start by behaviour cloning, then fine-tuning by RL): the
   PD follower drives the training environments for STEPS steps; PPO's action mean is
   regressed on its actions in the episodes it ends safely, and PPO's value function on
-  the discounted (normalised) returns of all finished episodes; then PPO trains from there. Unlike ``--residual`` the network itself is the
-  policy, so it can leave the PD follower's behaviour wherever that pays.
+  the discounted (normalised) returns of all finished episodes; then PPO trains from there.
+  Unlike ``--residual`` the network itself is the policy, so it can leave the PD
+  follower's behaviour wherever that pays.
 
 PPO trains with VecNormalize on training seeds (< 10000), with ``--recipe paper``: the
 paper's hyperparameters (a constant learning rate; the first experiments) or ``--recipe v1``:
-the shipped CropRowNav-v1 ones (the learning rate decayed linearly to 0 over the run and an
-entropy bonus). Every ``--eval-every`` steps the deterministic policy is evaluated on
-the held-out episodes 10000-10419; the figures go to ``OUT/experiment.json``, with the
-model and the VecNormalize statistics beside it (docs/results.md, section 6).
+the shipped CropRowNav-v1 ones (the learning rate decayed linearly to 0 over the run, an
+entropy bonus and 64 robots; the experiments of docs/results.md ran with ``--robots 8``).
+Every ``--eval-every`` steps the deterministic policy is evaluated on the held-out
+episodes 10000-10419; the figures go to ``OUT/experiment.json``, with the model and the
+VecNormalize statistics beside it (docs/results.md, section 6).
 
     python scripts/v1_learning_experiments.py --residual 0.5 --seed 0 --out runs/v1-residual-seed0
     python scripts/v1_learning_experiments.py --proximity 1 --seed 0 --out runs/v1-proximity-seed0
-    python scripts/v1_learning_experiments.py --recipe v1 --residual 0.5 --timesteps 1000000 --seed 0 \
-        --out runs/v1-residual-ent-seed0
-    python scripts/v1_learning_experiments.py --recipe v1 --imitate 200000 --timesteps 1000000 --seed 0 \
-        --out runs/v1-imitate-ent-seed0
+    python scripts/v1_learning_experiments.py --recipe v1 --robots 8 --residual 0.5 --timesteps 1000000 \
+        --seed 0 --out runs/v1-residual-ent-seed0
+    python scripts/v1_learning_experiments.py --recipe v1 --robots 8 --imitate 200000 --timesteps 1000000 \
+        --seed 0 --out runs/v1-imitate-ent-seed0
     python scripts/v1_learning_experiments.py --table runs/v1-residual-seed* runs/v1-proximity-seed*   # the table
 """
 
@@ -211,7 +213,9 @@ def table(run_dirs: list[str]) -> str:
                 f"PPO from imitation of PD ({r['imitation']['steps'] / 1000:.0f}k steps)" if r.get("imitation") else
                 "PPO alone") + (
             f", near-miss penalty {r['proximity']:g} within {r['margin']:g} m" if r["proximity"] else "") + (
-            ", shipped v1 hyperparameters" if r.get("recipe", "paper") == "v1" else "")
+            # Runs from before --robots were all made with 8.
+            f", shipped v1 hyperparameters, {r.get('n_envs', 8)} robots" if r.get("recipe", "paper") == "v1" else
+            f", {r['n_envs']} robots" if r.get("n_envs", 8) != 8 else "")
         at = {c["timesteps"]: c["safe_success_rate"] for c in r["curve"]}
         last = r["curve"][-1]["safe_success_rate"]
         lo, hi = wilson_interval(round(last * r["episodes"]), r["episodes"])
@@ -243,6 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--recipe", choices=tuple(RECIPES), default="paper",
                         help="paper: the paper's PPO hyperparameters, as the first experiments were run (default); "
                              "v1: the shipped CropRowNav-v1 ones")
+    parser.add_argument("--robots", type=int, default=None,
+                        help="robots stepped together, n_steps each per update, as `fourws train --set n_envs=N` "
+                             "(default: the recipe's, 8 for paper, 64 for v1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timesteps", type=int, default=600_000)
     parser.add_argument("--eval-every", type=int, default=100_000)
@@ -259,11 +266,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--imitate warm-starts PPO as the whole policy: it does not combine with --residual")
     if not (args.timesteps >= args.eval_every >= 1 and args.episodes >= 1):
         parser.error("need --timesteps >= --eval-every >= 1 and --episodes >= 1")
+    if args.robots is not None and args.robots < 1:
+        parser.error(f"--robots must be >= 1, got {args.robots}")
     log_std = args.log_std_init if args.log_std_init is not None else (-1.0 if args.residual or args.imitate else 0.0)
     out.mkdir(parents=True)
     torch.set_num_threads(1)
 
-    hp = resolve("ppo", RECIPES[args.recipe])
+    hp = resolve("ppo", RECIPES[args.recipe], overrides=None if args.robots is None else {"n_envs": args.robots})
     venv = VecMonitor(BatchedVecEnv(hp.n_envs, seed=args.seed, env_id=ENV), str(out / "monitor.csv"),
                       info_keywords=("is_success",))  # the task's own rewards
     if args.proximity:
@@ -311,8 +320,8 @@ def main(argv: list[str] | None = None) -> int:
     venv.save(str(out / "vecnormalize.pkl"))
     (out / "experiment.json").write_text(json.dumps({
         "command": "python scripts/v1_learning_experiments.py " + " ".join(argv),
-        "recipe": args.recipe, "residual": args.residual, "proximity": args.proximity, "margin": args.margin,
-        "imitation": imitation, "log_std_init": log_std,
+        "recipe": args.recipe, "n_envs": hp.n_envs, "residual": args.residual, "proximity": args.proximity,
+        "margin": args.margin, "imitation": imitation, "log_std_init": log_std,
         "seed": args.seed, "episodes": args.episodes, "cpu_time_s": time.process_time() - t0, "curve": curve,
     }, indent=2))
     print(f"wrote {out / 'experiment.json'}")

@@ -47,6 +47,24 @@ def test_shipped_files_hold_the_documented_hyperparameters(algo):
         hpf.resolve("ppo", NAV, n_envs=3)
 
 
+def test_the_v1_section_is_the_v0_one_with_vecnormalize_a_decayed_rate_an_entropy_bonus_and_64_robots():
+    v0, v1 = hpf.resolve("ppo", NAV), hpf.resolve("ppo", "fourws/CropRowNav-v1")
+    assert v1.n_envs == 64 and v1.kwargs["n_steps"] == 256  # 16384 steps per update
+    assert {k: v for k, v in v1.to_json().items() if v0.to_json().get(k) != v} == {
+        "learning_rate": "lin_3e-4", "ent_coef": 0.01}
+    assert v1.normalize is not None and v0.normalize is None
+    # The paper's 8 robots with rl-zoo's meaning of n_envs: 256 steps each, 2048 per update.
+    assert hpf.resolve("ppo", "fourws/CropRowNav-v1", overrides={"n_envs": 8}).kwargs["n_steps"] == 256
+
+
+def test_the_announced_training_time_scales_ppo_rollouts_with_the_robots():
+    # 750 PPO steps per second with 8 robots: 1000 s; with 64, the rollout share (0.76) costs
+    # an eighth as much: 1000 * (0.24 + 0.76 / 8) = 335 s. Off-policy training does not scale.
+    assert hpf.expected_seconds("ppo", 750_000) == pytest.approx(1000.0)
+    assert hpf.expected_seconds("ppo", 750_000, n_envs=64) == pytest.approx(335.0)
+    assert hpf.expected_seconds("sac", 26_000, n_envs=4) == pytest.approx(1000.0)
+
+
 def test_overrides_are_typed_as_yaml_scalars():
     over = hpf.parse_overrides(["learning_rate=1e-4", "normalize=true", "n_epochs=3", "clip_range=lin_0.2"])
     assert over == {"learning_rate": "1e-4", "normalize": True, "n_epochs": 3, "clip_range": "lin_0.2"}

@@ -36,12 +36,13 @@ def test_short_training_writes_a_model_that_loads_and_acts(tiny_run):
 def test_training_on_the_cpu_is_deterministic_given_the_seed(tmp_path):
     # docs/reproduce.md rests on this: a seed's run, repeated, gives the same weights and
     # the same VecNormalize statistics (the v1 section normalises).
+    eight = {"n_envs": 8}  # one update of 8 x 256 steps instead of the section's 64 x 256
     runs = [train("ppo", env_id="fourws/CropRowNav-v1", timesteps=2048, seed=4, out=tmp_path / name,
-                  progress_bar=False) for name in ("a", "b")]
+                  progress_bar=False, overrides=eight) for name in ("a", "b")]
     with zipfile.ZipFile(runs[0]) as a, zipfile.ZipFile(runs[1]) as b:
         assert a.read("policy.pth") == b.read("policy.pth")
     other = train("ppo", env_id="fourws/CropRowNav-v1", timesteps=2048, seed=5, out=tmp_path / "c",
-                  progress_bar=False)
+                  progress_bar=False, overrides=eight)
     with zipfile.ZipFile(runs[0]) as a, zipfile.ZipFile(other) as c:
         assert a.read("policy.pth") != c.read("policy.pth")  # the comparison can tell runs apart
     stats = [pickle.loads(  # the test's own files

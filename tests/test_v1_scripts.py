@@ -100,12 +100,15 @@ def test_imitation_fits_ppos_action_mean_to_the_pd_follower():
     assert gap(model) < 0.2 * gap(untrained)
 
 
-def test_imitation_does_not_combine_with_a_residual(tmp_path, capsys):
+@pytest.mark.parametrize("args, message", [
+    (["--imitate", "512", "--residual", "0.5"], "does not combine with --residual"),
+    (["--robots", "0"], "--robots must be >= 1, got 0")])
+def test_bad_experiment_options_are_refused_before_any_work(tmp_path, capsys, args, message):
     le = _load("v1_learning_experiments")
     with pytest.raises(SystemExit):
-        le.main(["--imitate", "512", "--residual", "0.5", "--out", str(tmp_path / "run")])
-    assert "does not combine with --residual" in capsys.readouterr().err
-    assert not (tmp_path / "run").exists()  # refused before any work
+        le.main([*args, "--out", str(tmp_path / "run")])
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
 
 
 def test_near_miss_clearance_is_the_disc_gap(tmp_path):
@@ -130,9 +133,11 @@ def test_learning_experiments_decay_the_v1_learning_rate_once_over_the_whole_run
     le = _load("v1_learning_experiments")
     out = tmp_path / recipe
     # Three rollouts of 8 x 256 steps, evaluated after each.
-    assert le.main(["--recipe", recipe, "--residual", "0.5", "--timesteps", "6144", "--eval-every", "2048",
-                    "--episodes", "2", "--out", str(out)]) == 0
-    curve = json.loads((out / "experiment.json").read_text())["curve"]
+    assert le.main(["--recipe", recipe, "--robots", "8", "--residual", "0.5", "--timesteps", "6144",
+                    "--eval-every", "2048", "--episodes", "2", "--out", str(out)]) == 0
+    experiment = json.loads((out / "experiment.json").read_text())
+    curve = experiment["curve"]
+    assert experiment["n_envs"] == 8
     assert [c["timesteps"] for c in curve] == [2048, 4096, 6144]
     # SB3 sets the rate after each rollout from the progress left, 1 - t / 6144: the v1 section's
     # lin_3e-4 gives 2e-4, 1e-4 and 0 (successive learn(2048) calls would give 0 every time);
@@ -158,20 +163,28 @@ def test_paired_table_counts_each_episode_once_and_tests_the_discordant_ones(tmp
     # (one of PD's successes damaged a plant), PD alone 1, both 2, neither 1.
     ppo = [(True, 0), (True, 0), (True, 0), (True, 0), (True, 0), (False, 0), (False, 1)]
     pd = [(True, 0), (True, 0), (False, 1), (True, 1), (False, 0), (True, 0), (False, 0)]
-    _fake_eval(tmp_path, "a", "/runs/v1-ent-seed1", ppo)
+    _fake_eval(tmp_path, "a", "/runs/v1-envs64-seed1", ppo)
     _fake_eval(tmp_path, "b", "pd", pd)
     _fake_eval(tmp_path, "c", "heuristic", [(False, 1)] * 6 + [(True, 0)])
+    _fake_eval(tmp_path, "e", "/runs/v1-linlr-seed1", ppo)  # not a paired group
     summaries = rt.rows(tmp_path)
     row = rt.paired_table(summaries).splitlines()[2]
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[0] == "PPO+VecNormalize, linear lr, entropy 0.01 seed 1"
+    assert cells[0] == "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots seed 1"
     assert cells[3:7] == ["2", "3", "1", "1"]
     assert cells[7] == f"+{100 * 2 / 7:.1f} points"
     assert float(cells[8]) == pytest.approx(0.625, abs=0.01)  # 2 * (1 + 4) / 16, to 2 digits
-    assert len(rt.paired_table(summaries).splitlines()) == 3  # only the shipped group is paired
+    assert len(rt.paired_table(summaries).splitlines()) == 3  # only the paired groups
     # Every episode is solved by someone: 10005 by PD alone, 10006 by the heuristic alone.
     assert rt.solved_by_any(summaries) == ("* potato_v1, geometric: 7 of 7 episodes solved safely by at least one "
-                                           "of 3 policies")
-    _fake_eval(tmp_path, "d", "/runs/v1-ent-seed2", ppo, seed=20_000)
+                                           "of 4 policies")
+    _fake_eval(tmp_path, "d", "/runs/v1-envs64-seed2", ppo, seed=20_000)
     with pytest.raises(ValueError, match="same episodes"):
         rt.paired_table(rt.rows(tmp_path))
+
+
+def test_table_rows_order_robot_counts_by_value():
+    rt = _load("results_table_v1")
+    labels = ["PPO, 128 robots seed 0", "PPO, 32 robots seed 1", "PPO, 8 robots seed 2", "PPO, 32 robots seed 0"]
+    assert sorted(labels, key=rt._natural) == ["PPO, 8 robots seed 2", "PPO, 32 robots seed 0",
+                                               "PPO, 32 robots seed 1", "PPO, 128 robots seed 0"]

@@ -41,8 +41,14 @@ __all__ = ["EXPECTED_STEPS_PER_S", "Hyperparams", "default_file", "expected_seco
            "parse_overrides", "parse_policy_kwargs", "read_section", "resolve"]
 
 EXPECTED_STEPS_PER_S = {"ppo": 750.0, "a2c": 1600.0, "sac": 26.0, "td3": 26.0}
-"""Training speed of each algorithm on CropRowNav-v0 with its default hyperparameters
-(2 shared CPU cores, the runs of docs/reproduce.md), timesteps per second."""
+"""Training speed of each algorithm on CropRowNav-v0 with its default hyperparameters and
+8 robots for PPO and A2C (2 shared CPU cores, the runs of docs/reproduce.md), timesteps per
+second."""
+#: The share of PPO's time with 8 robots spent collecting rollouts, which cost per batched
+#: step and so shrink as 8 / n_envs; the gradient steps cost per sample (a fixed batch size).
+#: From the CropRowNav-v1 runs of docs/results.md: 19-24 min per 1M steps with 8 robots,
+#: 7-8 min with 64.
+PPO_ROLLOUT_SHARE = 0.76
 
 #: rl-zoo keys that are not arguments of the algorithm.
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "noise_type", "noise_std")
@@ -359,6 +365,10 @@ def resolve(algo: str, env_id: str, file: str | Path | None = None, overrides: d
                        policy_kwargs=policy_kwargs, kwargs=kwargs, noise=noise)
 
 
-def expected_seconds(algo: str, timesteps: int) -> float:
-    """Rough wall time of ``timesteps`` of training (:data:`EXPECTED_STEPS_PER_S`), s."""
-    return timesteps / EXPECTED_STEPS_PER_S[algo]
+def expected_seconds(algo: str, timesteps: int, n_envs: int = 8) -> float:
+    """Rough wall time of ``timesteps`` of training with ``n_envs`` robots
+    (:data:`EXPECTED_STEPS_PER_S`, :data:`PPO_ROLLOUT_SHARE`), s."""
+    seconds = timesteps / EXPECTED_STEPS_PER_S[algo]
+    if algo == "ppo":
+        seconds *= 1 - PPO_ROLLOUT_SHARE + PPO_ROLLOUT_SHARE * 8 / n_envs
+    return seconds

@@ -282,7 +282,8 @@ def train(
             (out / name).unlink(missing_ok=True)
     if on_start is not None:
         on_start({"timesteps": timesteps - done, "timesteps_from_file": from_file, "n_envs": n_envs,
-                  "hyperparams_file": hp.source, "expected_s": hp_files.expected_seconds(algo, timesteps - done)})
+                  "hyperparams_file": hp.source,
+                  "expected_s": hp_files.expected_seconds(algo, timesteps - done, n_envs)})
     try:
         return _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, hp, progress_bar,
                       threads, checkpoint_every, done, start_from, evaluation, hyperparams, overrides)

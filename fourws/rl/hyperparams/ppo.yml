@@ -18,13 +18,15 @@ fourws/CropRowNav-v0: &ppo
   clip_range: 0.2
 
 # CropRowNav-v1: the paper's hyperparameters with VecNormalize (observations and rewards),
-# the learning rate decayed linearly to 0 over 1M steps and an entropy bonus of 0.01
-# (docs/results.md, section 6). Safe success on 420 validation episodes, mean of three
-# seeds: 74.6 % with VecNormalize and the paper's constant rate at 500k steps (it degrades
-# after that), 74.8 % with the decayed rate at 1M, 79.5 % with the entropy bonus too.
+# the learning rate decayed linearly to 0 over 1M steps, an entropy bonus of 0.01 and 64
+# robots per update instead of 8 (docs/results.md, section 6). Safe success on 420
+# validation episodes, mean of three seeds: 74.6 % with VecNormalize and the paper's
+# constant rate at 500k steps (it degrades after that), 74.8 % with the decayed rate at
+# 1M, 79.5 % with the entropy bonus too, 91.7 % with 64 robots (16384 steps per update).
 # Without VecNormalize, 2M steps reach 42-72 % on the training-time evaluation episodes.
 fourws/CropRowNav-v1:
   <<: *ppo
+  n_envs: 64
   n_timesteps: 1000000
   learning_rate: lin_3e-4
   ent_coef: 0.01
