@@ -54,7 +54,8 @@ def test_the_v1_section_is_the_v0_one_with_vecnormalize_a_decayed_rate_an_entrop
         "learning_rate": "lin_3e-4", "ent_coef": 0.01}
     assert v1.normalize is not None and v0.normalize is None
     # The paper's 8 robots with rl-zoo's meaning of n_envs: 256 steps each, 2048 per update.
-    assert hpf.resolve("ppo", "fourws/CropRowNav-v1", overrides={"n_envs": 8}).kwargs["n_steps"] == 256
+    eight = hpf.resolve("ppo", "fourws/CropRowNav-v1", overrides={"n_envs": 8})
+    assert eight.n_envs == 8 and eight.kwargs["n_steps"] == 256
 
 
 def test_the_announced_training_time_scales_ppo_rollouts_with_the_robots():

@@ -167,17 +167,19 @@ def test_paired_table_counts_each_episode_once_and_tests_the_discordant_ones(tmp
     _fake_eval(tmp_path, "b", "pd", pd)
     _fake_eval(tmp_path, "c", "heuristic", [(False, 1)] * 6 + [(True, 0)])
     _fake_eval(tmp_path, "e", "/runs/v1-linlr-seed1", ppo)  # not a paired group
+    _fake_eval(tmp_path, "f", "/runs/v1-ent-seed1", ppo)  # the 8-robot group is paired too
     summaries = rt.rows(tmp_path)
-    row = rt.paired_table(summaries).splitlines()[2]
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[0] == "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots seed 1"
+    paired = rt.paired_table(summaries).splitlines()
+    assert [row.split("|")[1].strip() for row in paired[2:]] == [
+        "PPO+VecNormalize, linear lr, entropy 0.01, 8 robots seed 1",
+        "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots seed 1"]  # robot counts in order, nothing else
+    cells = [c.strip() for c in paired[3].strip("|").split("|")]
     assert cells[3:7] == ["2", "3", "1", "1"]
     assert cells[7] == f"+{100 * 2 / 7:.1f} points"
     assert float(cells[8]) == pytest.approx(0.625, abs=0.01)  # 2 * (1 + 4) / 16, to 2 digits
-    assert len(rt.paired_table(summaries).splitlines()) == 3  # only the paired groups
     # Every episode is solved by someone: 10005 by PD alone, 10006 by the heuristic alone.
     assert rt.solved_by_any(summaries) == ("* potato_v1, geometric: 7 of 7 episodes solved safely by at least one "
-                                           "of 4 policies")
+                                           "of 5 policies")
     _fake_eval(tmp_path, "d", "/runs/v1-envs64-seed2", ppo, seed=20_000)
     with pytest.raises(ValueError, match="same episodes"):
         rt.paired_table(rt.rows(tmp_path))
