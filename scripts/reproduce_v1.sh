@@ -91,25 +91,20 @@ if [ "$STAGE" != train ]; then
       done
     done
   done
-  # What the cameras contribute: the track-error observations replaced by "nothing seen".
-  for policy in pd $(runs envs64 ent linlr ppo-norm ppo); do
-    name=$(basename "$policy")
-    for camera in geometric image; do
-      $E --policy "$policy" --camera $camera --ablate track_error --out runs/eval-v1/$name-potato_v1-$camera-blind
-    done
-  done
   for policy in $(runs sac td3 envs32 envs128 envs64-2m) runs/v1-td3long-seed0 runs/v1-big-seed0; do
     $E --policy "$policy" --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric
   done
-  for policy in $(runs envs32 envs128 envs64-2m); do
-    $E --policy "$policy" --ablate track_error --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric-blind
+  # What the cameras contribute: blinded, they see nothing, so the policy reads "nothing seen"
+  # and the odometry is not re-anchored (the same episodes in both camera modes, so geometric only).
+  # With --ablate-scope input only the policy's track-error input is blinded: how much it reads them.
+  for policy in pd $(runs envs64 ent linlr ppo-norm ppo envs32 envs128 envs64-2m); do
+    name=$(basename "$policy")
+    $E --policy "$policy" --ablate track_error --out runs/eval-v1/$name-potato_v1-geometric-blind
+    $E --policy "$policy" --ablate track_error --ablate-scope input --out runs/eval-v1/$name-potato_v1-geometric-blind-input
   done
-  # What the cameras' re-anchoring of the odometry is worth to the PD follower, and the cameras
-  # altogether (track-error inputs blinded and no re-anchoring) to the learned policy.
-  $E --policy pd --env-kwargs '{"row_anchoring": false}' --out runs/eval-v1-extra/pd-potato_v1-geometric-no-anchoring
-  for policy in $(runs ent linlr ppo-norm envs64); do
-    $E --policy "$policy" --ablate track_error --env-kwargs '{"row_anchoring": false}' \
-      --out runs/eval-v1-extra/"$(basename "$policy")"-potato_v1-geometric-blind-no-anchoring
+  for policy in pd $(runs envs64 ent ppo-norm); do
+    $E --policy "$policy" --camera image --ablate track_error --ablate-scope input \
+      --out runs/eval-v1/"$(basename "$policy")"-potato_v1-image-blind-input
   done
   # The validation episodes (the shipped seeds' are evaluated before shipping) for the other
   # PPO runs and the PD follower.

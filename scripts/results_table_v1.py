@@ -51,6 +51,18 @@ def _label(policy: str) -> str:
             "default": "PPO (shipped)"}.get(name, name)
 
 
+def _ablation(summary: dict) -> str:
+    """The label suffix of an ablated evaluation: " (blind)" where the sensor was blinded
+    (``--ablate``), " (input blind)" where only the policy's input was (``--ablate-scope
+    input``, and every summary written before the scope was recorded)."""
+    if not summary.get("ablate"):
+        return ""
+    return " (blind)" if summary.get("ablate_scope", "input") == "sensor" else " (input blind)"
+
+
+ABLATION = re.compile(r" \((?:input )?blind\)$")
+
+
 def _natural(label: str) -> list:
     """Sort key that orders the numbers in a label by value ("32 robots" before "128 robots")."""
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", label)]
@@ -68,7 +80,7 @@ def rows(root: Path) -> list[dict]:
     out = []
     for path in sorted(root.glob("*/summary.json")):
         s = json.loads(path.read_text())
-        s["label"] = _label(s["policy"]) + (" (blind)" if s.get("ablate") else "")
+        s["label"] = _label(s["policy"]) + _ablation(s)
         s["dir"] = path.parent
         out.append(s)
     return out
@@ -79,8 +91,8 @@ def table(summaries: list[dict]) -> str:
              "| distance (m) | Manhattan (m) | time (s) |",
              "|---|---|---|---|---|---|---|---|---|"]
     order = {"random actions": 0, "sign heuristic": 1, "PD waypoint follower": 2}
-    key = (lambda s: (s["layout"] != "potato_v1", s["layout"], s["camera"], bool(s.get("ablate")),
-                      order.get(s["label"].replace(" (blind)", ""), 3), _natural(s["label"])))
+    key = (lambda s: (s["layout"] != "potato_v1", s["layout"], s["camera"], _ablation(s),
+                      order.get(ABLATION.sub("", s["label"]), 3), _natural(s["label"])))
     for s in sorted(summaries, key=key):
         lo, hi = s["safe_success_rate_ci95"]
         lines.append(f"| {s['label']} | {s['layout']} | {s['camera']} | {_pct(s['safe_success_rate'])} "
@@ -93,7 +105,7 @@ def seed_table(summaries: list[dict]) -> str:
     """Mean and sample std over the seeds of each learned algorithm, per layout, camera and ablation."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for s in summaries:
-        m = re.fullmatch(r"(.+) seed \d+( \(blind\))?", s["label"])
+        m = re.fullmatch(r"(.+) seed \d+( \((?:input )?blind\))?", s["label"])
         if m:
             groups[(m.group(1) + (m.group(2) or ""), s["layout"], s["camera"])].append(s)
     lines = ["| policy | layout | camera | seeds | safe success, mean ± std | plants damaged / episode |",

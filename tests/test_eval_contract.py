@@ -19,12 +19,13 @@ import pytest
 
 from fourws.apps.cli import main
 from fourws.envs.spec import get_spec
-from fourws.rl.evaluation import ablation_mask, evaluate, make_policy, mcnemar_exact, wilson_interval
+from fourws.rl.evaluation import ablation_env_kwargs, ablation_mask, evaluate, make_policy, mcnemar_exact, wilson_interval
+from fourws.sim.validation import ConfigError
 
 EPISODES = 6
 KEYS = {"episodes", "success_rate", "safe_success_rate", "mean_plants_damaged", "mean_distance_m",
         "mean_manhattan_m", "mean_time_s", "success_rate_ci95", "safe_success_rate_ci95",
-        "env", "policy", "camera", "seed", "ablate", "layout"}
+        "env", "policy", "camera", "seed", "ablate", "ablate_scope", "layout"}
 
 
 def buildable(env_id: str) -> object:
@@ -72,6 +73,7 @@ def check_summary(summary: dict, rows: list[dict], env_id: str, policy: str, abl
         assert summary[key] == (None if expected is None else pytest.approx(expected))
     assert summary["env"] == env_id and summary["policy"] == policy and summary["camera"] == "geometric"
     assert summary["seed"] == 10000 and summary["ablate"] == ablate and isinstance(summary["layout"], str)
+    assert summary["ablate_scope"] == ("sensor" if ablate else None)
 
 
 @pytest.mark.parametrize("env_id", NAV_ENVS)
@@ -117,13 +119,74 @@ def test_ablation_changes_what_the_policy_sees(env_id):
         return policy
 
     plain = evaluate(spy("plain"), 2, 10_000, env_id, reset_policy=reset)
-    ablated = evaluate(spy("ablated"), 2, 10_000, env_id, reset_policy=reset, ablate=["track_error"])
+    ablated = evaluate(spy("ablated"), 2, 10_000, env_id, reset_policy=reset, ablate=["track_error"],
+                       ablate_scope="input")
     first_plain, first_ablated = seen["plain"][0], seen["ablated"][0]
     # Same episodes; the blocked entries read "nothing seen", the others are untouched.
     assert np.all(np.concatenate(seen["ablated"])[:, mask] == 1.0)
     assert not np.all(np.concatenate(seen["plain"])[:, mask] == 1.0)
     np.testing.assert_array_equal(first_plain[:, ~mask], first_ablated[:, ~mask])
     assert len(plain.episodes) == len(ablated.episodes) == 2
+
+
+OUTCOME = ("success", "steps", "distance_travelled", "manhattan_distance", "time", "plants_damaged")
+"""What an episode did; the camera reward and the mean track error follow what the cameras saw."""
+
+
+def outcomes(result) -> list[tuple]:
+    return [tuple(e[k] for k in OUTCOME) for e in result.episodes]
+
+
+@pytest.mark.parametrize("env_id", NAV_ENVS)
+def test_sensor_ablation_blinds_the_cameras_for_the_policy_and_the_localisation(env_id):
+    # Blinding the cameras is the environment with cameras that see nothing, and the policy
+    # sees their "nothing seen"; in v1 it also takes the cameras' re-anchoring of the odometry
+    # away, which is what the environment does without anchoring (its own option).
+    assert ablation_env_kwargs(env_id, {}, ["track_error"]) == {"blind_cameras": True}
+    assert ablation_env_kwargs(env_id, {"layout": "maize"}, ["track_error"], "input") == {"layout": "maize"}
+    pd, reset = make_policy("pd", env_id=env_id)
+    n = 12
+    sensor = evaluate(pd, n, 10_000, env_id, reset_policy=reset, ablate=["track_error"])
+    assert sensor.episodes == evaluate(pd, n, 10_000, env_id, {"blind_cameras": True}, reset_policy=reset).episodes
+    assert all(e["mean_track_error"] == 120.0 and e["return_cam"] == 0.0 for e in sensor.episodes)
+    unanchored = evaluate(pd, n, 10_000, env_id, {"row_anchoring": False}, reset_policy=reset,
+                          ablate=["track_error"], ablate_scope="input")
+    assert outcomes(sensor) == outcomes(unanchored)
+    # The PD follower does not read the track errors: blinding its input only changes nothing...
+    plain = evaluate(pd, n, 10_000, env_id, reset_policy=reset)
+    assert outcomes(evaluate(pd, n, 10_000, env_id, reset_policy=reset, ablate=["track_error"],
+                             ablate_scope="input")) == outcomes(plain)
+    # ... but in v1 it follows the cameras through the re-anchored pose; v0 has no drift to anchor.
+    if env_id.endswith("-v1"):
+        assert outcomes(sensor) != outcomes(plain)
+    else:
+        assert outcomes(sensor) == outcomes(plain)
+
+
+def test_blinded_cameras_make_the_camera_mode_irrelevant():
+    # What an image camera sees differs from the geometric one; blinded, they see the same nothing.
+    env_id = "fourws/CropRowNav-v1"
+    pd, reset = make_policy("pd", env_id=env_id)
+    runs = [evaluate(pd, 2, 10_000, env_id, {"camera_mode": mode}, reset_policy=reset, ablate=["track_error"]).episodes
+            for mode in ("geometric", "image")]
+    assert runs[0] == runs[1]
+
+
+def test_ablation_scope_and_blocks_are_checked():
+    with pytest.raises(ConfigError, match="ablate scope must be one of 'sensor', 'input', got 'world'"):
+        ablation_env_kwargs("fourws/CropRowNav-v1", {}, ["track_error"], "world")
+    with pytest.raises(ConfigError, match="unknown observation block"):
+        ablation_env_kwargs("fourws/CropRowNav-v1", {}, ["nosuchblock"])
+    with pytest.raises(ConfigError, match="ablate scope"):
+        evaluate(lambda obs: np.zeros((len(obs), 1)), 1, 10_000, "fourws/CropRowNav-v0", ablate_scope="world")
+    # A block with no sensor behind it but the (estimated) pose: only the policy's input is blinded.
+    assert ablation_env_kwargs("fourws/CropRowNav-v1", {}, ["goal_body"]) == {}
+
+
+def test_input_scope_is_recorded(tmp_path):
+    summary, rows = run_eval(tmp_path, "fourws/CropRowNav-v0", "pd", "--ablate", "track_error",
+                             "--ablate-scope", "input")
+    assert summary["ablate"] == ["track_error"] and summary["ablate_scope"] == "input"
 
 
 @pytest.mark.parametrize(("argv", "message"), [

@@ -146,12 +146,13 @@ def test_learning_experiments_decay_the_v1_learning_rate_once_over_the_whole_run
     assert [c["learning_rate"] for c in curve] == pytest.approx(expected, abs=1e-12)
 
 
-def _fake_eval(root: Path, name: str, policy: str, outcomes: list[tuple[bool, int]], seed: int = 10_000) -> None:
+def _fake_eval(root: Path, name: str, policy: str, outcomes: list[tuple[bool, int]], seed: int = 10_000,
+               **ablation: object) -> None:
     """An eval directory as `fourws eval --out` writes it, reduced to what the tables read."""
     d = root / name
     d.mkdir(parents=True)
     (d / "summary.json").write_text(json.dumps({"policy": policy, "layout": "potato_v1", "camera": "geometric",
-                                                "ablate": []}))
+                                                "ablate": [], **ablation}))
     rows = ["episode,seed,success,plants_damaged"] + [
         f"{i},{seed + i},{success},{damaged}" for i, (success, damaged) in enumerate(outcomes)]
     (d / "episodes.csv").write_text("\n".join(rows) + "\n")
@@ -190,3 +191,20 @@ def test_table_rows_order_robot_counts_by_value():
     labels = ["PPO, 128 robots seed 0", "PPO, 32 robots seed 1", "PPO, 8 robots seed 2", "PPO, 32 robots seed 0"]
     assert sorted(labels, key=rt._natural) == ["PPO, 8 robots seed 2", "PPO, 32 robots seed 0",
                                                "PPO, 32 robots seed 1", "PPO, 128 robots seed 0"]
+
+
+def test_ablated_rows_say_what_was_blinded_and_stay_out_of_the_comparisons(tmp_path):
+    rt = _load("results_table_v1")
+    outcomes = [(True, 0), (False, 0)]
+    _fake_eval(tmp_path, "plain", "pd", outcomes)
+    _fake_eval(tmp_path, "sensor", "pd", [(True, 0), (True, 0)], ablate=["track_error"], ablate_scope="sensor")
+    _fake_eval(tmp_path, "input", "pd", outcomes, ablate=["track_error"], ablate_scope="input")
+    # Written before the scope was recorded: an input-only ablation.
+    _fake_eval(tmp_path, "old", "/runs/v1-envs64-seed0", outcomes, ablate=["track_error"])
+    summaries = {s["dir"].name: s["label"] for s in rt.rows(tmp_path)}
+    assert summaries == {"plain": "PD waypoint follower", "sensor": "PD waypoint follower (blind)",
+                         "input": "PD waypoint follower (input blind)",
+                         "old": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots seed 0 (input blind)"}
+    # The blinded PD follower solves episode 10001, which no unblinded policy does.
+    assert rt.solved_by_any(rt.rows(tmp_path)) == ("* potato_v1, geometric: 1 of 2 episodes solved safely by at "
+                                                   "least one of 1 policy; by none: 10001")

@@ -150,6 +150,10 @@ class NavConfig:
         row_anchoring: with odometry drift, re-anchor the estimate across the rows
             to every row point the cameras see (:class:`fourws.perception.sensors.RowAnchors`);
             False leaves the agent with dead reckoning and the raw track errors.
+        blind_cameras: the cameras see nothing (an ablation, ``fourws eval --ablate
+            track_error``): every reading is the detector's "nothing seen", so neither the
+            observation nor the re-anchoring gets anything from them. They still run, so
+            the episodes are those of the seeing cameras up to what the readings change.
         camera_noise: error model of the geometric cameras (dropouts, centre noise;
             :class:`fourws.perception.sensors.CameraNoise`), or None.
     """
@@ -188,12 +192,13 @@ class NavConfig:
     random_headland_heading: bool = False
     conditions: Conditions | None = None
     row_anchoring: bool = True
+    blind_cameras: bool = False
     camera_noise: CameraNoise | None = None
 
     def __post_init__(self) -> None:
         _check_common(self)
         for name in ("contact_terminates", "lateral_over_crops", "observe_next_mode", "random_headland_heading",
-                     "row_anchoring"):
+                     "row_anchoring", "blind_cameras"):
             check_bool(f"{type(self).__name__}.{name}", getattr(self, name))
         _check_optional_models(self)
         _check_positive(

@@ -25,7 +25,7 @@ import numpy as np
 from fourws.envs.config import NavConfig, NavV1Config
 from fourws.envs.task import ObsBlock, Task, TaskEnv, TaskVectorEnv
 from fourws.perception.detector import DetectorConfig
-from fourws.perception.sensors import RowAnchors, make_cameras
+from fourws.perception.sensors import CameraReadings, RowAnchors, make_cameras
 from fourws.sim.cache import PerFieldCache
 from fourws.sim.conditions import ConditionState
 from fourws.sim.field import Field, Layout, load_layout, sample_field
@@ -203,7 +203,7 @@ class NavTask(Task):
         cache = 2 * (n + cfg.field_pool + cfg.episode_pool) + 16
         c = self.world.condition_state
         # With drifting odometry the cameras' row points re-anchor the estimate (None: no anchoring).
-        anchoring = cfg.row_anchoring and c is not None and c.odometry is not None
+        anchoring = cfg.row_anchoring and not cfg.blind_cameras and c is not None and c.odometry is not None
         self.cameras = make_cameras(cfg.camera_mode, cfg.cameras[:2], self.detector, n, px_per_m=cfg.px_per_m,
                                     photometric=cfg.photometric, cache_size=cache, lines=anchoring,
                                     noise=cfg.camera_noise)
@@ -253,7 +253,7 @@ class NavTask(Task):
             ObsBlock("goal_body", 2, f"goal position in the robot body frame, m / {POSITION_SCALE}", POSITION_SCALE,
                      "m", lambda t, k: _to_body(t.world.estimated_pose[k], t.goal[k])),
             ObsBlock("track_error", 2, f"front and rear camera track error, px / default error ({e:g} px)", e, "px",
-                     lambda t, k: t.track_error[k], blind=1.0),
+                     lambda t, k: t.track_error[k], blind=1.0, sensor_off={"blind_cameras": True}),
             ObsBlock("prev_actions", cfg.action_history, "previous actions, newest first, in [-1, 1]",
                      value=lambda t, k: t.prev_actions[k]),
             ObsBlock("waypoint_body", 2, "current waypoint in the body frame, m / max_waypoint_distance", d, "m",
@@ -402,8 +402,15 @@ class NavTask(Task):
             v[i] = 0.0
         self._stale.append(i)
 
+    def _measure(self, idx: np.ndarray | None = None) -> CameraReadings:
+        """What the cameras of all robots, or of robots ``idx``, see now."""
+        pose = self.world.pose if idx is None else self.world.pose[idx]
+        readings = self.cameras.measure(pose, idx)
+        # Blinded after measuring: the cameras' noise streams advance as with sight.
+        return readings.blinded(self.default_error) if self.config.blind_cameras else readings
+
     def _first_readings(self, idx: np.ndarray) -> None:
-        readings = self.cameras.measure(self.world.pose[idx], idx)
+        readings = self._measure(idx)
         self.track_error[idx] = readings.error
         if self.anchors is not None:  # (anchoring implies a condition state)
             self.anchors.anchor(cast(ConditionState, self.world.condition_state), readings, idx)
@@ -441,7 +448,7 @@ class NavTask(Task):
         omega = np.where(mode == _SYMMETRIC, cfg.omega_symmetric, cfg.omega_other) * a
         new_damage = world.step(mode, body_twist(direction * cfg.forward_speed, omega, mode, cfg.robot.geometry))
 
-        readings = self.cameras.measure(world.pose)
+        readings = self._measure()
         self.track_error = readings.error
         self.error_sum += self.track_error.min(axis=1)
         if self.anchors is not None:  # (anchoring implies a condition state)

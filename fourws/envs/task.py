@@ -17,7 +17,7 @@ modes and rendering never change which episodes are drawn.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, cast
 
@@ -32,13 +32,19 @@ from fourws.sim.validation import check_int
 if TYPE_CHECKING:
     from fourws.viz.render import EnvView
 
-__all__ = ["MAX_NUM_ENVS", "ObsBlock", "Task", "TaskEnv", "TaskVectorEnv", "check_actions", "sensor_stream"]
+__all__ = ["ABLATE_SCOPES", "MAX_NUM_ENVS", "ObsBlock", "Task", "TaskEnv", "TaskVectorEnv", "check_actions", "sensor_stream"]
 
 MAX_NUM_ENVS = 65536
 """Most robots one vector env simulates (``num_envs``). Every robot's state, field and
 observation are held in arrays sized by ``num_envs`` and a reset samples a field per robot,
 so memory and reset time grow with it; 65536 is far beyond any training run (8-64) while
 keeping a mistyped count from exhausting memory."""
+
+
+ABLATE_SCOPES = ("sensor", "input")
+"""What an ablation of an observation block blinds (``fourws eval --ablate-scope``): the
+sensor behind it, wherever the environment uses its readings (:attr:`ObsBlock.sensor_off`),
+or only the policy's input."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,10 @@ class ObsBlock:
         blind: the observation entry that carries no information, which an ablation
             puts in place of the block (``fourws eval --ablate NAME``): 0 unless stated,
             1 for the track errors (the detector's "nothing seen" error).
+        sensor_off: environment options that switch off the sensor behind the block,
+            which an ablation sets too unless it blinds the policy's input only (the
+            cameras, for the track errors: they also re-anchor the odometry); empty
+            where the block is the only use of what it reads.
     """
 
     name: str
@@ -69,6 +79,7 @@ class ObsBlock:
     unit: str | None = None
     value: Callable[[Any, Any], np.ndarray] | None = field(default=None, repr=False, compare=False)
     blind: float = 0.0
+    sensor_off: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def describe(self) -> dict[str, Any]:
         """The block as plain data: name, size, meaning, scale, unit."""

@@ -60,6 +60,11 @@ class CameraReadings(NamedTuple):
     detected: np.ndarray
     centre_u: np.ndarray
 
+    def blinded(self, default_error: float) -> CameraReadings:
+        """The readings of cameras that see nothing: ``default_error`` px everywhere, no row."""
+        return CameraReadings(np.full_like(self.error, default_error), np.zeros_like(self.detected),
+                              np.full_like(self.centre_u, np.nan))
+
 
 @dataclass(frozen=True)
 class CameraNoise:

@@ -15,10 +15,11 @@ splits the episodes over N processes.
 
 Additions for reports: :func:`wilson_interval` (95 % Wilson score intervals of the
 success rates), :func:`mcnemar_exact` (whether two policies' success rates on the same
-episodes differ) and :func:`ablate_policy` (``fourws eval --ablate``: named observation
-blocks replaced by their uninformative value before the policy sees them, to measure
-what the policy gets from them). :meth:`EvalResult.to_summary_json` writes the headline
-numbers (``summary.json``).
+episodes differ) and the ablations of ``fourws eval --ablate``: named observation blocks
+replaced by their uninformative value before the policy sees them
+(:func:`ablate_policy`), and the sensors behind them switched off in the environment
+too (:func:`ablation_env_kwargs`), to measure what the policy, and the task, get from
+them. :meth:`EvalResult.to_summary_json` writes the headline numbers (``summary.json``).
 """
 
 from __future__ import annotations
@@ -39,12 +40,13 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from fourws.envs.spec import get_spec
+from fourws.envs.task import ABLATE_SCOPES
 from fourws.rl import policies
 from fourws.rl.policies import shipped_policy_path
 from fourws.rl.runs import atomic_path, atomic_write_text
-from fourws.sim.validation import ConfigError, check_int
+from fourws.sim.validation import ConfigError, check_choice, check_int
 
-__all__ = ["EvalResult", "ablate_policy", "ablation_mask", "evaluate", "evaluate_parallel", "format_table",
+__all__ = ["ABLATE_SCOPES", "EvalResult", "ablate_policy", "ablation_env_kwargs", "ablation_mask", "evaluate", "evaluate_parallel", "format_table",
            "headline", "make_policy", "mcnemar_exact", "shipped_policy_path", "wilson_interval"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -146,6 +148,33 @@ def ablate_policy(policy: Policy, env_id: str, config: Any, names: Sequence[str]
         return policy(np.where(mask, values, np.asarray(obs, dtype=np.float32)))
 
     return ablated
+
+
+def ablation_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None, names: Sequence[str],
+                        scope: str = "sensor") -> dict[str, Any]:
+    """``env_kwargs`` for an ablation of the observation blocks ``names`` of ``env_id``.
+
+    Scope ``"sensor"`` adds the options that switch off the sensors behind the blocks
+    (:attr:`fourws.envs.task.ObsBlock.sensor_off`; for ``track_error`` of CropRowNav the
+    cameras see nothing, so they re-anchor nothing either); ``"input"`` leaves the
+    environment as it is, so only the policy's input is blinded (:func:`ablate_policy`).
+
+    Raises:
+        ValueError: ``scope`` is not one of :data:`ABLATE_SCOPES`, or a name is not an
+            observation block of ``env_id``.
+    """
+    check_choice("ablate scope", scope, ABLATE_SCOPES)
+    kwargs = dict(env_kwargs or {})
+    if not names:
+        return kwargs
+    spec = get_spec(env_id)
+    config = spec.make_config(**kwargs)
+    ablation_mask(env_id, config, names)
+    if scope == "sensor":
+        for block in spec.obs_blocks(config):
+            if block.name in names:
+                kwargs.update(block.sensor_off)
+    return kwargs
 
 
 def make_policy(spec: Any, config: Any = None, *, trusted: bool = False,
@@ -301,6 +330,7 @@ def evaluate(
     keep_paths: int = 0,
     progress: Callable[[int], None] | None = None,
     ablate: Sequence[str] = (),
+    ablate_scope: str = "sensor",
 ) -> EvalResult:
     """Run ``episodes`` episodes of ``policy``; episode i is seeded with ``seed + i``.
 
@@ -321,11 +351,14 @@ def evaluate(
             (a progress bar's update).
         ablate: names of observation blocks the policy sees replaced by their blind
             value (:func:`ablate_policy`); the recorded metrics are the real episode's.
+        ablate_scope: ``"sensor"``: the sensors behind the ``ablate`` blocks are switched
+            off in the environment too; ``"input"``: only the policy's input is blinded
+            (:func:`ablation_env_kwargs`).
 
     Raises:
         ValueError: ``episodes`` or ``batch`` is not a positive int, ``env_id`` is not a
-            fourws environment, ``env_kwargs`` are not its options, or ``ablate`` names
-            an unknown observation block.
+            fourws environment, ``env_kwargs`` are not its options, ``ablate`` names
+            an unknown observation block, or ``ablate_scope`` is unknown.
     """
     _check_counts(episodes=episodes, batch=batch)
     check_int("seed", seed, low=0, high=2**32 - 1 - episodes)
@@ -334,6 +367,7 @@ def evaluate(
     env_kwargs = dict(env_kwargs or {})
     if ablate:
         policy = ablate_policy(policy, env_id, spec.make_config(**env_kwargs), list(ablate))
+    env_kwargs = ablation_env_kwargs(env_id, env_kwargs, list(ablate), ablate_scope)
     results: list[dict[str, Any] | None] = [None] * episodes
     kept: dict[str, list] = {"paths": [], "fields": [], "starts": [], "goals": [], "damaged": []}
     venv = None
@@ -390,6 +424,7 @@ def evaluate_parallel(
     keep_paths: int = 0,
     trusted: bool = False,
     ablate: Sequence[str] = (),
+    ablate_scope: str = "sensor",
 ) -> EvalResult:
     """:func:`evaluate` with the episodes split over ``workers`` processes.
 
@@ -399,20 +434,22 @@ def evaluate_parallel(
     group is evaluated exactly as in the serial run, so the result is bit for bit the
     serial one, except for the ``"random"`` baseline: worker k seeds its own random
     stream with its first episode's seed, so the result is reproducible for a fixed
-    ``workers`` but not the serial one. ``ablate`` as in :func:`evaluate`. Worth it where episodes are slow (``camera_mode="image"``): each
+    ``workers`` but not the serial one. ``ablate`` and ``ablate_scope`` as in :func:`evaluate`.
+    Worth it where episodes are slow (``camera_mode="image"``): each
     worker pays a few seconds to start and load the policy, then runs single-threaded.
     Workers are spawned processes, so a script calling this needs the usual
     ``if __name__ == "__main__":`` guard.
 
     Raises:
         ValueError: ``episodes``, ``batch`` or ``workers`` is not a positive int,
-            ``env_id`` is not a fourws environment, or ``ablate`` names an unknown block.
+            ``env_id`` is not a fourws environment, ``ablate`` names an unknown block, or
+            ``ablate_scope`` is unknown.
     """
     _check_counts(episodes=episodes, batch=batch, workers=workers)
     check_int("seed", seed, low=0, high=2**32 - 1 - episodes)
     config = get_spec(env_id).make_config(**(env_kwargs or {}))  # refused here, not in every worker
     ablate = list(ablate)
-    ablation_mask(env_id, config, ablate)
+    ablation_env_kwargs(env_id, env_kwargs, ablate, ablate_scope)
     if not isinstance(spec, policies.PolicySource):
         spec = policies.resolve(spec, env_id)  # a missing or damaged file too
     # Blocks are made of whole lockstep groups: a torch policy's output can differ in the
@@ -424,7 +461,7 @@ def evaluate_parallel(
     # spawn, not fork: a forked child of a process that has run torch's thread pool can hang.
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = [pool.submit(_evaluate_block, spec, a, b - a, seed, env_id, env_kwargs or {}, batch, keep_paths,
-                               trusted, ablate)
+                               trusted, ablate, ablate_scope)
                    for a, b in blocks]
         parts = [f.result() for f in futures]
     merged = EvalResult(episodes=[row for part in parts for row in part.episodes])
@@ -442,7 +479,7 @@ def _check_counts(**counts: int) -> None:
 
 def _evaluate_block(spec: Any, first: int, count: int, seed: int, env_id: str, env_kwargs: dict[str, Any],
                     batch: int, keep_paths: int, trusted: bool = False,
-                    ablate: Sequence[str] = ()) -> EvalResult:
+                    ablate: Sequence[str] = (), ablate_scope: str = "sensor") -> EvalResult:
     """Episodes ``first .. first + count - 1`` of an evaluation, numbered as in the whole run."""
     policy, reset = make_policy(spec, get_spec(env_id).make_config(**env_kwargs), trusted=trusted, env_id=env_id,
                                 seed=seed + first)
@@ -452,7 +489,7 @@ def _evaluate_block(spec: Any, first: int, count: int, seed: int, env_id: str, e
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     result = evaluate(policy, count, seed + first, env_id, env_kwargs, reset, batch, max(0, keep_paths - first),
-                      ablate=ablate)
+                      ablate=ablate, ablate_scope=ablate_scope)
     for row in result.episodes:
         row["episode"] += first
     return result

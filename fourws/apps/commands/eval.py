@@ -8,6 +8,7 @@ from typing import Any
 
 from fourws.apps.commands.common import USER_ERRORS, add_quiet_argument, add_trust_argument, error, parse_env_kwargs, progress_bar
 from fourws.envs.config import CAMERA_MODES
+from fourws.envs.task import ABLATE_SCOPES
 
 __all__ = ["ENV_ID", "add_arguments", "pick_env", "run"]
 
@@ -37,8 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="out/eval",
                         help="directory for results.json, episodes.csv and summary.json")
     parser.add_argument("--ablate", default=None, metavar="NAME[,NAME...]",
-                        help="observation blocks the policy sees replaced by their uninformative value "
-                             "(e.g. track_error: the detector sees nothing)")
+                        help="observation blocks replaced by their uninformative value, and the sensors behind "
+                             "them switched off (e.g. track_error: the cameras see nothing, so they neither reach "
+                             "the policy nor re-anchor the odometry)")
+    parser.add_argument("--ablate-scope", choices=ABLATE_SCOPES, default="sensor",
+                        help="what --ablate blinds: the sensor, wherever the environment uses it (default), or "
+                             "only the policy's input")
     parser.add_argument("--workers", type=int, default=1,
                         help="processes to split the episodes over (worth it with --camera image)")
     parser.add_argument("--video", default=None, metavar="DIR",
@@ -86,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate, print the results table and write ``results.json``, ``episodes.csv`` and ``summary.json``."""
     try:
         from fourws.envs.spec import SPECS, get_spec
-        from fourws.rl.evaluation import ablation_mask, evaluate, evaluate_parallel, format_table, make_policy
+        from fourws.rl.evaluation import ablation_env_kwargs, evaluate, evaluate_parallel, format_table, make_policy
         from fourws.rl.policies import resolve
         from fourws.rl.runs import check_writable_dir
         from fourws.sim.validation import ConfigError, check_int
@@ -121,31 +126,32 @@ def run(args: argparse.Namespace) -> int:
         if any(not n for n in ablate):
             raise ConfigError(f"--ablate {args.ablate!r}: give observation block names separated by commas")
         try:
-            ablation_mask(env_id, config, ablate)
+            ablation_env_kwargs(env_id, env_kwargs, ablate, args.ablate_scope)
         except ValueError as exc:
             raise ConfigError(f"--ablate: {exc}") from None
         if args.workers == 1:
             policy, reset = make_policy(source, config, trusted=args.trust, env_id=env_id, seed=args.seed)
             with progress_bar(args.episodes, "eval", quiet=args.quiet) as progress:
                 result = evaluate(policy, args.episodes, args.seed, env_id, env_kwargs, reset_policy=reset,
-                                  progress=progress, ablate=ablate)
+                                  progress=progress, ablate=ablate, ablate_scope=args.ablate_scope)
         else:
             result = evaluate_parallel(source, args.episodes, args.seed, env_id, env_kwargs, workers=args.workers,
-                                       trusted=args.trust, ablate=ablate)
+                                       trusted=args.trust, ablate=ablate, ablate_scope=args.ablate_scope)
         if video is not None:
             written = _write_videos(args, source, config, env_id, env_kwargs, video, ablate)
     except USER_ERRORS as exc:  # LayoutError and ConfigError are ValueErrors, FileNotFoundError an OSError
         return error("eval", exc)
     layout = str(config.layout)
     title = f"Results: policy={args.policy} env={env_id} layout={layout} camera={args.camera} seed={args.seed}"
+    scope = args.ablate_scope if ablate else None
     if ablate:
-        title += f" ablate={','.join(ablate)}"
+        title += f" ablate={','.join(ablate)} ({scope})"
     print(format_table(result.summary, title))
     metadata: dict[str, Any] = dict(env=env_id, policy=args.policy, camera=args.camera, seed=args.seed,
-                                    ablate=ablate, layout=layout)
+                                    ablate=ablate, ablate_scope=scope, layout=layout)
     result.summary.update(policy=args.policy, env=env_id, env_kwargs={k: str(v) if isinstance(v, Path) else v  # type: ignore[call-overload]
                                                                       for k, v in env_kwargs.items()},
-                          layout=layout, camera=args.camera, seed=args.seed, ablate=ablate)
+                          layout=layout, camera=args.camera, seed=args.seed, ablate=ablate, ablate_scope=scope)
     try:
         result.to_json(out / "results.json")
         result.to_csv(out / "episodes.csv")
@@ -162,11 +168,12 @@ def _write_videos(args: argparse.Namespace, source: Any, config: Any, env_id: st
                   video: Path, ablate: list[str]) -> list[Path]:
     """Replay the first ``--video-episodes`` episodes of the evaluation (ablated as it was) as videos in ``video``."""
     from fourws.apps.demo import real_time_fps, record_episodes
-    from fourws.rl.evaluation import ablate_policy, make_policy
+    from fourws.rl.evaluation import ablate_policy, ablation_env_kwargs, make_policy
     from fourws.viz.video import write_video
 
     policy, reset = make_policy(source, config, trusted=args.trust, env_id=env_id, seed=args.seed)
     policy = ablate_policy(policy, env_id, config, ablate)
+    env_kwargs = ablation_env_kwargs(env_id, env_kwargs, ablate, args.ablate_scope)
     fps = real_time_fps(env_id, env_kwargs)
     return [write_video(frames, video / f"episode-{episode:04d}.{args.video_format}", fps=fps)
             for episode, frames in record_episodes(policy, args.video_episodes, args.seed, env_id, env_kwargs,
