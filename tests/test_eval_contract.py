@@ -192,6 +192,7 @@ def test_input_scope_is_recorded(tmp_path):
 @pytest.mark.parametrize(("argv", "message"), [
     (["--ablate", "nosuchblock"], "--ablate: unknown observation block(s) 'nosuchblock'"),
     (["--ablate", "track_error,"], "--ablate 'track_error,': give observation block names"),
+    (["--ablate-scope", "input"], "--ablate-scope input needs --ablate NAME"),
     (["--env", "fourws/NoSuch-v0"], "--env 'fourws/NoSuch-v0' is not a fourws environment"),
     (["--env", "fourws/CropRowNav-v0", "--policy", "ppo_rowtracking"], "--env fourws/CropRowNav-v0: the policy was "
                                                                         "trained on fourws/RowTracking-v0"),

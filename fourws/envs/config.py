@@ -152,8 +152,8 @@ class NavConfig:
             False leaves the agent with dead reckoning and the raw track errors.
         blind_cameras: the cameras see nothing (an ablation, ``fourws eval --ablate
             track_error``): every reading is the detector's "nothing seen", so neither the
-            observation nor the re-anchoring gets anything from them. They still run, so
-            the episodes are those of the seeing cameras up to what the readings change.
+            observation nor the re-anchoring gets anything from them. They still run and
+            draw their noise, so the episodes drawn are the same; only what they see is lost.
         camera_noise: error model of the geometric cameras (dropouts, centre noise;
             :class:`fourws.perception.sensors.CameraNoise`), or None.
     """

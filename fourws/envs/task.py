@@ -32,7 +32,8 @@ from fourws.sim.validation import check_int
 if TYPE_CHECKING:
     from fourws.viz.render import EnvView
 
-__all__ = ["ABLATE_SCOPES", "MAX_NUM_ENVS", "ObsBlock", "Task", "TaskEnv", "TaskVectorEnv", "check_actions", "sensor_stream"]
+__all__ = ["ABLATE_SCOPES", "MAX_NUM_ENVS", "ObsBlock", "Task", "TaskEnv", "TaskVectorEnv", "check_actions",
+           "sensor_stream"]
 
 MAX_NUM_ENVS = 65536
 """Most robots one vector env simulates (``num_envs``). Every robot's state, field and

@@ -46,8 +46,9 @@ from fourws.rl.policies import shipped_policy_path
 from fourws.rl.runs import atomic_path, atomic_write_text
 from fourws.sim.validation import ConfigError, check_choice, check_int
 
-__all__ = ["ABLATE_SCOPES", "EvalResult", "ablate_policy", "ablation_env_kwargs", "ablation_mask", "evaluate", "evaluate_parallel", "format_table",
-           "headline", "make_policy", "mcnemar_exact", "shipped_policy_path", "wilson_interval"]
+__all__ = ["ABLATE_SCOPES", "EvalResult", "ablate_policy", "ablation_env_kwargs", "ablation_mask", "evaluate",
+           "evaluate_parallel", "format_table", "headline", "make_policy", "mcnemar_exact", "shipped_policy_path",
+           "wilson_interval"]
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -447,7 +448,7 @@ def evaluate_parallel(
     """
     _check_counts(episodes=episodes, batch=batch, workers=workers)
     check_int("seed", seed, low=0, high=2**32 - 1 - episodes)
-    config = get_spec(env_id).make_config(**(env_kwargs or {}))  # refused here, not in every worker
+    get_spec(env_id).make_config(**(env_kwargs or {}))  # bad options refused here, not in every worker
     ablate = list(ablate)
     ablation_env_kwargs(env_id, env_kwargs, ablate, ablate_scope)
     if not isinstance(spec, policies.PolicySource):

@@ -125,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
         ablate = [n.strip() for n in args.ablate.split(",")] if args.ablate is not None else []
         if any(not n for n in ablate):
             raise ConfigError(f"--ablate {args.ablate!r}: give observation block names separated by commas")
+        if args.ablate_scope != "sensor" and not ablate:
+            raise ConfigError(f"--ablate-scope {args.ablate_scope} needs --ablate NAME: it says what to blind of them")
         try:
             ablation_env_kwargs(env_id, env_kwargs, ablate, args.ablate_scope)
         except ValueError as exc:
