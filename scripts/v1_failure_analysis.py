@@ -1,6 +1,6 @@
 """Where and why CropRowNav-v1 episodes fail, and how much of that any policy could avoid.
 
-Three measurements on the held-out seeds (docs/results.md, section 6):
+Four measurements on the held-out seeds (docs/results.md, section 6):
 
 1. **Where the PD follower touches plants**: every failed episode is classified by the
    steering configuration of the step that touched a plant, where the robot centre was
@@ -13,10 +13,18 @@ Three measurements on the held-out seeds (docs/results.md, section 6):
    every one of them is counted as forced. That bounds from above what any policy of
    this family can reach, not what any policy can: it is an optimistic ceiling only for
    the start.
-3. **The waypoint tolerance**: the PD follower's safe success with the route's waypoints
+3. **Whether anything saves the forced episodes**: each is searched for an action
+   sequence of any form, by the cross-entropy method over open-loop sequences of
+   ``SEARCH_STEPS`` actions (``--search`` rounds of ``SEARCH_SAMPLES``, each round drawn
+   around the best tenth of the last), ranked by the waypoints reached before a contact,
+   then the steps survived. Holding still (action 0) touches nothing but leaves the
+   robot turning in place for ever: the rule keeps zero turn until the heading is within
+   0.35 rad of the route, so the episode runs out of steps. A search that finds nothing
+   is evidence, not proof, that no policy can finish the episode safely.
+4. **The waypoint tolerance**: the PD follower's safe success with the route's waypoints
    consumed within 0.3 m (the paper's, v1's default), 0.2 m and 0.15 m (Manhattan).
 
-    python scripts/v1_failure_analysis.py [--episodes 420] [--seed 10000] [--json out/v1_failures.json]
+    python scripts/v1_failure_analysis.py [--episodes 420] [--seed 10000] [--search 12] [--json out/v1_failures.json]
 """
 
 from __future__ import annotations
@@ -35,6 +43,8 @@ from fourws.sim.kinematics import SteeringMode
 
 ENV = "fourws/CropRowNav-v1"
 MODES = {int(m): m.name.lower() for m in SteeringMode}
+SEARCH_SAMPLES = 1500
+SEARCH_STEPS = 80  # 16 s: the forced contacts come within 6 s of the start whatever the actions
 
 
 def _zone(x: float, section_bounds: np.ndarray) -> str:
@@ -72,15 +82,53 @@ def _run(seeds: list[int], steps: int, zero_turn_action: float | None = None) ->
     return contact
 
 
+def search(seed: int, rounds: int, samples: int = SEARCH_SAMPLES, steps: int = SEARCH_STEPS,
+           rng: np.random.Generator | None = None) -> dict:
+    """Cross-entropy search for open-loop actions that take episode ``seed`` safely along its route.
+
+    Returns the sequences tried, how many reached the goal with no plant touched, and the
+    most waypoints any reached before its first contact (or the horizon).
+    """
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    spec = get_spec(ENV)
+    env = spec.make_vector(samples, autoreset_mode="Disabled")
+    mean, std = np.zeros(steps), np.full(steps, 0.6)
+    safe_successes, most_waypoints = 0, 0
+    for _ in range(rounds):
+        actions = np.clip(mean + std * rng.standard_normal((samples, steps)), -1.0, 1.0).astype(np.float32)
+        env.reset(seed=[seed] * samples)
+        alive = np.ones(samples, dtype=bool)
+        safe = np.zeros(samples, dtype=bool)
+        score = np.zeros(samples)
+        for t in range(steps):
+            _, _, terminated, truncated, info = env.step(actions[:, t:t + 1])
+            alive &= info["r_damage"] >= 0
+            safe |= alive & np.asarray(info["is_success"], dtype=bool)
+            score = np.where(alive, 100 * env.task.wp_idx + t, score)
+            alive &= ~(terminated | truncated)
+        safe_successes += int(safe.sum())
+        most_waypoints = max(most_waypoints, int(score.max()) // 100)
+        elite = actions[np.argsort(score)[-max(samples // 10, 2):]]
+        # The floor on the spread keeps the search from settling on one sequence.
+        mean, std = elite.mean(axis=0), elite.std(axis=0) + 0.05
+    return {"seed": seed, "sequences": rounds * samples, "safe_successes": safe_successes,
+            "most_waypoints": most_waypoints}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=420)
     parser.add_argument("--seed", type=int, default=10_000, help="seed of the first episode")
     parser.add_argument("--early", type=int, default=12, help="steps that count as the start (default 12)")
+    parser.add_argument("--search", type=int, default=12, metavar="ROUNDS",
+                        help=f"cross-entropy rounds of {SEARCH_SAMPLES} sequences per forced episode (default 12; "
+                             "0: no search)")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.early < 1:
         parser.error("--episodes and --early must be at least 1")
+    if args.search < 0:
+        parser.error("--search must be 0 or more")
     seeds = [args.seed + k for k in range(args.episodes)]
     max_steps = get_spec(ENV).make_config().max_steps
 
@@ -106,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
     forced_seeds = [s for s, f in zip(early, forced) if f]
     print(f"\n{len(early)} touch a plant within {args.early} steps; with each of {len(grid)} constant zero-turn "
           f"actions in [-1, 1], {len(forced_seeds)} still do: {forced_seeds}")
+    searched = [search(seed, args.search) for seed in forced_seeds] if args.search else []
+    for found in searched:
+        print(f"episode {found['seed']}: of {found['sequences']} action sequences searched, "
+              f"{found['safe_successes']} reach the goal safely; the most waypoints reached before a contact: "
+              f"{found['most_waypoints']}")
 
     tolerance = {}
     policy, reset = make_policy("pd", env_id=ENV)
@@ -122,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         path.write_text(json.dumps({
             "episodes": args.episodes, "seed": args.seed, "contacts": contacts,
             "where": [{"mode": m, "zone": z, "when": w, "episodes": n} for (m, z, w), n in where.most_common()],
-            "early": early, "forced": forced_seeds, "pd_safe_success_by_waypoint_tolerance": tolerance,
+            "early": early, "forced": forced_seeds, "search": searched,
+            "pd_safe_success_by_waypoint_tolerance": tolerance,
         }, indent=2))
         print(f"wrote {path}")
     return 0

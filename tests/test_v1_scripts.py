@@ -38,6 +38,16 @@ def test_failure_analysis_counts_the_episodes_the_evaluation_counts(tmp_path, ca
     assert "| configuration | where | when | episodes |" in capsys.readouterr().out
 
 
+def test_the_action_search_makes_progress_where_there_is_a_way_and_none_in_a_trap():
+    fa = _load("v1_failure_analysis")
+    # The PD follower finishes episode 10000: sequences that pass waypoints without touching a
+    # plant are found at once. Episode 10255 starts turning in place next to plants, and no
+    # sequence found gets away from them untouched (docs/results.md, section 6).
+    assert fa.search(10_000, rounds=2, samples=64, steps=60)["most_waypoints"] >= 1
+    trap = fa.search(10_255, rounds=2, samples=64, steps=40)
+    assert trap == {"seed": 10_255, "sequences": 128, "safe_successes": 0, "most_waypoints": 0}
+
+
 @pytest.mark.parametrize("knob", [["--residual", "0.5"], ["--proximity", "1"], ["--imitate", "512"]])
 def test_learning_experiments_run_write_their_curve_and_never_overwrite(tmp_path, capsys, knob):
     le = _load("v1_learning_experiments")
