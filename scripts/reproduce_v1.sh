@@ -53,7 +53,7 @@ if [ "$STAGE" != eval ]; then
   # Residual PPO on the PD follower, PPO with a near-miss penalty, and PPO alone through the
   # same script: the paper's hyperparameters for 600k steps, and the first two with the shipped
   # v1 ones (with 8 robots) for 1M, as is PPO warm-started by imitation of the PD follower;
-  # evaluated on the 420 test episodes every 100k.
+  # evaluated on the 420 test episodes every 100k. The residual also with the shipped 64 robots.
   X="python scripts/v1_learning_experiments.py"
   V1="--recipe v1 --robots 8 --timesteps 1000000"
   for seed in $SEEDS; do
@@ -62,6 +62,8 @@ if [ "$STAGE" != eval ]; then
     $X $V1 --residual 0.5 --seed "$seed" --out runs/v1-residual-ent-seed"$seed"
     $X $V1 --proximity 1 --seed "$seed" --out runs/v1-proximity-ent-seed"$seed"
     $X $V1 --imitate 200000 --seed "$seed" --out runs/v1-imitate-ent-seed"$seed"
+    $X --recipe v1 --robots 64 --timesteps 1000000 --eval-every 250000 --residual 0.5 --seed "$seed" \
+      --out runs/v1-residual-envs64-seed"$seed"
   done
   $X --seed 0 --out runs/v1-plain-seed0
   # Model selection on validation episodes only; trusted: our own runs' VecNormalize pickles,
