@@ -93,6 +93,12 @@ if [ "$STAGE" != train ]; then
       done
     done
   done
+  # The residual runs' last evaluation (their policy is the PD follower plus PPO's correction,
+  # which fourws eval does not load) joins the tables as it is.
+  for seed in $SEEDS; do
+    mkdir -p runs/eval-v1/v1-residual-envs64-seed"$seed"-potato_v1-geometric
+    cp runs/v1-residual-envs64-seed"$seed"/{summary.json,episodes.csv} runs/eval-v1/v1-residual-envs64-seed"$seed"-potato_v1-geometric/
+  done
   for policy in $(runs sac td3 envs32 envs128 envs64-2m) runs/v1-td3long-seed0 runs/v1-big-seed0; do
     $E --policy "$policy" --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric
   done

@@ -6,7 +6,8 @@ Each row is one `fourws eval --out DIR` (DIR/summary.json): safe success (goal r
 damaged) with its 95 % Wilson interval, success, plants damaged per episode, and the paper's means
 over successful episodes. Learned policies trained with several seeds also get one row of mean and
 sample standard deviation over the seeds. A third table pairs each seed of the shipped hyperparameters
-(and of the same with the paper's 8 robots) with the PD follower on the same episodes
+(and of the same with the paper's 8 robots, and of the residual on the PD follower with them) with the PD
+follower on the same episodes
 (DIR/episodes.csv): how many each one alone solves safely,
 and the exact McNemar p-value of the difference; then, per layout and camera, the episodes that at
 least one policy solves safely. ``--figure`` draws trajectories, damaged plants
@@ -36,9 +37,11 @@ RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr"
               "envs64": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots",
               "envs128": "PPO+VecNormalize, linear lr, entropy 0.01, 128 robots",
               "envs64-2m": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots, 2M steps",
-              "td3long": "TD3, 200k steps"}
-# Paired with the PD follower: the shipped hyperparameters' runs, and the same with the paper's 8 robots.
-PAIRED_GROUPS = ("envs64", "ent")
+              "td3long": "TD3, 200k steps",
+              "residual-envs64": "residual PPO on the PD follower, shipped hyperparameters, 64 robots"}
+# Paired with the PD follower: the shipped hyperparameters' runs, the same with the paper's 8 robots, and
+# the residual on the PD follower with them (its run directory holds its last evaluation).
+PAIRED_GROUPS = ("envs64", "ent", "residual-envs64")
 
 
 def _label(policy: str) -> str:

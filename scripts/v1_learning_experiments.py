@@ -22,7 +22,10 @@ the shipped CropRowNav-v1 ones (the learning rate decayed linearly to 0 over the
 entropy bonus and 64 robots; the experiments of docs/results.md ran with ``--robots 8``).
 Every ``--eval-every`` steps the deterministic policy is evaluated on the held-out
 episodes 10000-10419; the figures go to ``OUT/experiment.json``, with the model and the
-VecNormalize statistics beside it (docs/results.md, section 6).
+VecNormalize statistics beside it, and the last evaluation's episodes to
+``OUT/episodes.csv`` and ``OUT/summary.json`` as ``fourws eval --out`` writes them, so
+that scripts/results_table_v1.py can pair them with the PD follower's (docs/results.md,
+section 6).
 
     python scripts/v1_learning_experiments.py --residual 0.5 --seed 0 --out runs/v1-residual-seed0
     python scripts/v1_learning_experiments.py --proximity 1 --seed 0 --out runs/v1-proximity-seed0
@@ -291,9 +294,12 @@ def main(argv: list[str] | None = None) -> int:
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     curve = []
+    last = None
 
     def evaluate_now() -> None:
-        summary = evaluate(policy, args.episodes, 10_000, env_id=ENV, reset_policy=pd.reset).summary
+        nonlocal last
+        last = evaluate(policy, args.episodes, 10_000, env_id=ENV, reset_policy=pd.reset)
+        summary = last.summary
         curve.append({"timesteps": int(model.num_timesteps), "safe_success_rate": summary["safe_success_rate"],
                       "mean_plants_damaged": summary["mean_plants_damaged"],
                       # the rate of the last update (SB3 sets it after each rollout, from the progress so far)
@@ -318,6 +324,9 @@ def main(argv: list[str] | None = None) -> int:
     evaluate_now()
     model.save(out / "model.zip")
     venv.save(str(out / "vecnormalize.pkl"))
+    last.to_csv(out / "episodes.csv")
+    last.to_summary_json(out / "summary.json", env=ENV, policy=str(out), camera="geometric", seed=10_000,
+                            ablate=[], ablate_scope=None, layout=str(get_spec(ENV).make_config().layout))
     (out / "experiment.json").write_text(json.dumps({
         "command": "python scripts/v1_learning_experiments.py " + " ".join(argv),
         "recipe": args.recipe, "n_envs": hp.n_envs, "residual": args.residual, "proximity": args.proximity,
