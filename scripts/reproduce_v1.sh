@@ -102,6 +102,9 @@ if [ "$STAGE" != train ]; then
   for policy in $(runs sac td3 envs32 envs128 envs64-2m) runs/v1-td3long-seed0 runs/v1-big-seed0; do
     $E --policy "$policy" --out runs/eval-v1/"$(basename "$policy")"-potato_v1-geometric
   done
+  for policy in $(runs envs32 envs128 envs64-2m); do
+    $E --policy "$policy" --camera image --out runs/eval-v1/"$(basename "$policy")"-potato_v1-image
+  done
   # What the cameras contribute: blinded, they see nothing, so the policy reads "nothing seen"
   # and the odometry is not re-anchored (the same episodes in both camera modes, so geometric only).
   # With --ablate-scope input only the policy's track-error input is blinded: how much it reads them.
