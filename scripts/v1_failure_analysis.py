@@ -44,7 +44,7 @@ from fourws.sim.kinematics import SteeringMode
 ENV = "fourws/CropRowNav-v1"
 MODES = {int(m): m.name.lower() for m in SteeringMode}
 SEARCH_SAMPLES = 1500
-SEARCH_STEPS = 80  # 16 s: the forced contacts come within 6 s of the start whatever the actions
+SEARCH_STEPS = 80  # 16 s: with any constant zero-turn action the forced contacts come within 3 s
 
 
 def _zone(x: float, section_bounds: np.ndarray) -> str:
@@ -86,17 +86,19 @@ def search(seed: int, rounds: int, samples: int = SEARCH_SAMPLES, steps: int = S
            rng: np.random.Generator | None = None) -> dict:
     """Cross-entropy search for open-loop actions that take episode ``seed`` safely along its route.
 
-    Returns the sequences tried, how many reached the goal with no plant touched, and the
-    most waypoints any reached before its first contact (or the horizon).
+    Returns the sequences tried, how many reached the goal with no plant touched, the
+    most waypoints any reached before its first contact (or the horizon), and how many
+    waypoints the episode's route has.
     """
     rng = rng if rng is not None else np.random.default_rng(seed)
     spec = get_spec(ENV)
     env = spec.make_vector(samples, autoreset_mode="Disabled")
     mean, std = np.zeros(steps), np.full(steps, 0.6)
-    safe_successes, most_waypoints = 0, 0
+    safe_successes, most_waypoints, waypoints = 0, 0, 0
     for _ in range(rounds):
         actions = np.clip(mean + std * rng.standard_normal((samples, steps)), -1.0, 1.0).astype(np.float32)
         env.reset(seed=[seed] * samples)
+        waypoints = int(env.task.n_wp[0])
         alive = np.ones(samples, dtype=bool)
         safe = np.zeros(samples, dtype=bool)
         score = np.zeros(samples)
@@ -112,7 +114,7 @@ def search(seed: int, rounds: int, samples: int = SEARCH_SAMPLES, steps: int = S
         # The floor on the spread keeps the search from settling on one sequence.
         mean, std = elite.mean(axis=0), elite.std(axis=0) + 0.05
     return {"seed": seed, "sequences": rounds * samples, "safe_successes": safe_successes,
-            "most_waypoints": most_waypoints}
+            "most_waypoints": most_waypoints, "waypoints": waypoints}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     for found in searched:
         print(f"episode {found['seed']}: of {found['sequences']} action sequences searched, "
               f"{found['safe_successes']} reach the goal safely; the most waypoints reached before a contact: "
-              f"{found['most_waypoints']}")
+              f"{found['most_waypoints']} of {found['waypoints']}")
 
     tolerance = {}
     policy, reset = make_policy("pd", env_id=ENV)

@@ -45,7 +45,7 @@ def test_the_action_search_makes_progress_where_there_is_a_way_and_none_in_a_tra
     # sequence found gets away from them untouched (docs/results.md, section 6).
     assert fa.search(10_000, rounds=2, samples=64, steps=60)["most_waypoints"] >= 1
     trap = fa.search(10_255, rounds=2, samples=64, steps=40)
-    assert trap == {"seed": 10_255, "sequences": 128, "safe_successes": 0, "most_waypoints": 0}
+    assert trap == {"seed": 10_255, "sequences": 128, "safe_successes": 0, "most_waypoints": 0, "waypoints": 13}
 
 
 @pytest.mark.parametrize("knob", [["--residual", "0.5"], ["--proximity", "1"], ["--imitate", "512"]])
