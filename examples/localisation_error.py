@@ -1,8 +1,10 @@
-"""How far CropRowNav-v1's estimated pose is from the truth, with and without the cameras' re-anchoring.
+"""How far CropRowNav-v1's and -v2's estimated pose is from the truth, with and without the cameras' re-anchoring.
 
 The PD follower drives held-out episodes of ``fourws/CropRowNav-v1`` (geometric cameras
 with their noise) three times: without re-anchoring (dead reckoning), with every sighting
-applied in full, and with the shipped filter gains (``fourws.perception.sensors.GAIN``).
+applied in full, and with the shipped filter gains (``fourws.perception.sensors.GAIN``);
+then twice on ``fourws/CropRowNav-v2``, whose cameras also make gross errors: with every
+sighting used, and with those farther than its ``anchor_gate`` from a row rejected.
 Printed: the mean and 95th percentile of the estimate's error across the rows (|y|, m)
 and its mean heading error (rad) over every step, and the PD follower's safe success.
 
@@ -26,9 +28,9 @@ from fourws.rl.controllers import WaypointPD
 
 
 def measure(episodes: int, seed: int, anchoring: bool, gain: tuple[float, float], quiet: bool = False,
-            label: str = "") -> dict[str, float]:
-    """Errors of the estimate over every step of ``episodes`` PD episodes from ``seed``."""
-    env = gym.make("fourws/CropRowNav-v1", row_anchoring=anchoring).unwrapped
+            label: str = "", env_id: str = "fourws/CropRowNav-v1", **options: object) -> dict[str, float]:
+    """Errors of the estimate over every step of ``episodes`` PD episodes of ``env_id`` from ``seed``."""
+    env = gym.make(env_id, row_anchoring=anchoring, **options).unwrapped
     if anchoring:
         env.task.anchors.gain = gain
     pd = WaypointPD(env.config)
@@ -58,13 +60,21 @@ def main() -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args()
     episodes = 3 if args.quick else args.episodes
-    print(f"CropRowNav-v1, PD follower, {episodes} episodes from seed {args.seed}")
+    print(f"CropRowNav-v1 and -v2, PD follower, {episodes} episodes from seed {args.seed}")
     print("| localisation | lateral error, mean (m) | lateral error, p95 (m) | heading error, mean (rad) | safe success |")
     print("|---|---|---|---|---|")
-    for label, anchoring, gain in (("dead reckoning (row_anchoring=False)", False, sensors.GAIN),
-                                   ("re-anchored, full gains (1, 1)", True, (1.0, 1.0)),
-                                   (f"re-anchored, shipped gains {sensors.GAIN}", True, sensors.GAIN)):
-        r = measure(episodes, args.seed, anchoring, gain, quiet=args.quiet, label=label.split(" (")[0])
+    v1, v2 = "fourws/CropRowNav-v1", "fourws/CropRowNav-v2"
+    rows: tuple[tuple[str, str, bool, tuple[float, float], dict], ...] = (
+        ("dead reckoning (row_anchoring=False)", v1, False, sensors.GAIN, {}),
+        ("re-anchored, full gains (1, 1)", v1, True, (1.0, 1.0), {}),
+        (f"re-anchored, shipped gains {sensors.GAIN}", v1, True, sensors.GAIN, {}),
+        # v2's cameras also make gross errors: every sighting used, or those within its gate.
+        ("v2 cameras, every sighting (anchor_gate=None)", v2, True, sensors.GAIN, {"anchor_gate": None}),
+        ("v2 cameras, sightings within 0.2 m (v2's gate)", v2, True, sensors.GAIN, {}),
+    )
+    for label, env_id, anchoring, gain, options in rows:
+        r = measure(episodes, args.seed, anchoring, gain, quiet=args.quiet, label=label.split(" (")[0],
+                    env_id=env_id, **options)
         print(f"| {label} | {r['lateral_mean_m']:.4f} | {r['lateral_p95_m']:.4f} | {r['heading_mean_rad']:.4f} "
               f"| {100 * r['safe_success']:.1f} % |")
 

@@ -1,6 +1,7 @@
-"""Print the CropRowNav-v1 tables of docs/results.md from the summary.json files of scripts/reproduce_v1.sh.
+"""Print the CropRowNav-v1 (and -v2) tables of docs/results.md from the summary.json files of scripts/reproduce_v1.sh.
 
     python scripts/results_table_v1.py [runs/eval-v1] [--figure docs/img/v1_trajectories.png]
+    python scripts/results_table_v1.py runs/eval-v2
 
 Each row is one `fourws eval --out DIR` (DIR/summary.json): safe success (goal reached, no plant
 damaged) with its 95 % Wilson interval, success, plants damaged per episode, and the paper's means
@@ -29,7 +30,7 @@ import numpy as np
 from fourws.rl.evaluation import mcnemar_exact
 
 ENV = "fourws/CropRowNav-v1"
-# Row labels of the training runs v1-NAME-seedS of scripts/reproduce_v1.sh.
+# Row labels of the training runs v1-NAME-seedS (v2-NAME-seedS on CropRowNav-v2) of scripts/reproduce_v1.sh.
 RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
               "big": "PPO+VecNormalize, linear lr, 256×256",
               "ent": "PPO+VecNormalize, linear lr, entropy 0.01, 8 robots",
@@ -46,7 +47,7 @@ PAIRED_GROUPS = ("envs64", "ent", "residual-envs64")
 
 def _label(policy: str) -> str:
     name = Path(policy).name
-    seed = re.fullmatch(r"v1-([\w-]+)-seed(\d+)", name)
+    seed = re.fullmatch(r"v\d+-([\w-]+)-seed(\d+)", name)
     if seed:
         algo = RUN_LABELS.get(seed.group(1), seed.group(1).upper())
         return f"{algo} seed {seed.group(2)}"

@@ -291,6 +291,29 @@ def test_anchor_moves_the_estimate_across_the_nearest_row_only(field):
     np.testing.assert_array_equal(after[0], before[0])
 
 
+def test_anchor_gate_rejects_sightings_farther_from_a_row_than_the_gate(field):
+    # The sighting of the test above is 0.35 m right of row one: a 0.3 m gate rejects it
+    # and leaves the estimate as it was; a 0.4 m gate applies it exactly as no gate does.
+    theta = math.radians(30.0)
+    results = {}
+    for gate in (0.3, 0.4, math.inf):
+        world = World(INSTANT, DT, 2, conditions=Conditions(slip=None, actuators=None))
+        drive(world, field, [(np.full(2, SYM), body_twist(0.3, 0.1, np.full(2, SYM), INSTANT.geometry))] * 20)
+        c = world.condition_state
+        before = c.estimated_pose.copy()
+        origin = before[1, :2] + np.array([-math.sin(theta), math.cos(theta)]) * 0.1
+        start, end, t, nrm = _rows_along(theta, origin)
+        body = _body(before[1], 0.3 * t - 0.25 * nrm)[None, None]
+        used = c.anchor(np.array([1]), body, np.array([[True]]), start, end, gain=(0.5, 1.0), gate=gate)
+        results[gate] = (used, before, c.estimated_pose.copy())
+    used, before, after = results[0.3]
+    assert not used.any()
+    np.testing.assert_array_equal(after, before)
+    assert results[0.4][0].all()
+    np.testing.assert_array_equal(results[0.4][2], results[math.inf][2])
+    assert not np.array_equal(results[0.4][2], results[0.4][1])
+
+
 def test_anchor_with_front_and_rear_points_fixes_the_heading_too(field):
     world = World(INSTANT, DT, 1, conditions=Conditions(slip=None, actuators=None))
     world.place(0, field, np.array([1.0, 2.0, 0.25]), rng=np.random.default_rng(0))

@@ -67,7 +67,8 @@ def test_other_algorithms_train_briefly(tmp_path):
         assert load_policy(path.parent).predict(np.zeros((1, 25), dtype=np.float32))[0].shape == (1, 1)
 
 
-@pytest.mark.parametrize("env_id", ["fourws/CropRowNav-v0", "fourws/CropRowNav-v1", "fourws/RowTracking-v1"])
+@pytest.mark.parametrize("env_id", ["fourws/CropRowNav-v0", "fourws/CropRowNav-v1", "fourws/CropRowNav-v2",
+                                    "fourws/RowTracking-v1"])
 def test_shipped_policy_reaches_documented_success(env_id):
     # docs/results.md documents each shipped policy's success on its evaluation protocol
     # (recorded in the policy's JSON); 40 other episodes must not fall below it by more

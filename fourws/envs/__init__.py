@@ -75,8 +75,9 @@ def register_envs() -> None:
     Each id gets its spec's single entry point, a vector entry point that maps
     ``max_episode_steps`` to ``max_steps`` and the spec's ``max_episode_steps``.
     """
-    # Gymnasium calls every version below the newest "out of date"; fourws's -v0 ids are
-    # the paper's reproduction, kept unchanged beside -v1, so that warning would mislead.
+    # Gymnasium calls every version below the newest "out of date"; fourws keeps each
+    # version unchanged beside the newer ones on purpose (-v0 is the paper's
+    # reproduction), so that warning would mislead.
     warnings.filterwarnings("ignore", message=r"(?s).*The environment fourws/\S+-v\d+ is out of date",
                             category=DeprecationWarning)
     for env_id, spec in SPECS.items():

@@ -14,13 +14,13 @@ from dataclasses import dataclass, field, fields
 from typing import Any, cast
 
 from fourws.perception.camera import CameraConfig, default_cameras
-from fourws.perception.sensors import CameraNoise
+from fourws.perception.sensors import IMAGE_MATCHED_NOISE, CameraNoise
 from fourws.sim.conditions import ActuatorModel, Conditions, OdometryModel, SlipModel
 from fourws.sim.robot import RobotConfig
 from fourws.sim.validation import ConfigError, check_bool, check_choice, check_int, check_real
 
-__all__ = ["CAMERA_MODES", "MAX_PX_PER_M", "NavConfig", "NavV1Config", "RewardWeights", "RowTrackingConfig",
-           "RowTrackingV1Config", "make_config"]
+__all__ = ["CAMERA_MODES", "MAX_PX_PER_M", "NavConfig", "NavV1Config", "NavV2Config", "RewardWeights",
+           "RowTrackingConfig", "RowTrackingV1Config", "make_config"]
 
 CAMERA_MODES = ("geometric", "image")
 
@@ -150,6 +150,9 @@ class NavConfig:
         row_anchoring: with odometry drift, re-anchor the estimate across the rows
             to every row point the cameras see (:class:`fourws.perception.sensors.RowAnchors`);
             False leaves the agent with dead reckoning and the raw track errors.
+        anchor_gate: with re-anchoring, a sighting farther than this across from the
+            nearest mapped row is rejected as a false reading (m; innovation gating);
+            None accepts every sighting.
         blind_cameras: the cameras see nothing (an ablation, ``fourws eval --ablate
             track_error``): every reading is the detector's "nothing seen", so neither the
             observation nor the re-anchoring gets anything from them. They still run and
@@ -192,6 +195,7 @@ class NavConfig:
     random_headland_heading: bool = False
     conditions: Conditions | None = None
     row_anchoring: bool = True
+    anchor_gate: float | None = None
     blind_cameras: bool = False
     camera_noise: CameraNoise | None = None
 
@@ -212,6 +216,8 @@ class NavConfig:
             check_int(f"NavConfig.{name}", getattr(self, name), low=0)
         check_real("NavConfig.spawn_heading_noise", self.spawn_heading_noise, low=0.0, high=math.pi,
                    hint="0..pi rad")
+        if self.anchor_gate is not None:
+            check_real("NavConfig.anchor_gate", self.anchor_gate, positive=True, hint="m, or None")
         if not isinstance(self.reward, RewardWeights):
             raise ValueError("NavConfig.reward must be a RewardWeights")
 
@@ -244,6 +250,26 @@ class NavV1Config(NavConfig):
     random_headland_heading: bool = True
     conditions: Conditions | None = field(default_factory=Conditions)
     camera_noise: CameraNoise | None = field(default_factory=CameraNoise)
+
+
+@dataclass(frozen=True)
+class NavV2Config(NavV1Config):
+    """Options of ``fourws/CropRowNav-v2``: :class:`NavV1Config` with the image-matched
+    camera errors and a re-anchoring that rejects gross readings.
+
+    The geometric cameras make the errors the image pipeline was measured to make on
+    ``potato_v1`` (:data:`fourws.perception.sensors.IMAGE_MATCHED_NOISE`): few missed
+    rows, but detections anywhere in the crop and rows reported where none is visible.
+    Re-anchored on every sighting, as in v1, such readings leave the estimate worse than
+    dead reckoning; ``anchor_gate`` rejects those farther than 0.2 m from a row. In image
+    mode the detector makes its own errors, and the gate applies as well.
+    """
+
+    camera_noise: CameraNoise | None = field(default_factory=lambda: IMAGE_MATCHED_NOISE)
+    # About the 95th percentile of dead reckoning's error across the rows (18 cm,
+    # docs/conditions.md): an estimate that drifted as far as dead reckoning does is still
+    # re-anchored, and most gross readings, up to half a row spacing off, are not.
+    anchor_gate: float | None = 0.2
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,11 @@
-"""``fourws/CropRowNav-v0`` (the paper's navigation of a 4WIS4WID robot through crop rows)
-and ``fourws/CropRowNav-v1`` (the same under field conditions, where crops matter).
+"""``fourws/CropRowNav-v0`` (the paper's navigation of a 4WIS4WID robot through crop rows),
+``fourws/CropRowNav-v1`` (the same under field conditions, where crops matter) and
+``fourws/CropRowNav-v2`` (v1 with geometric cameras that err as the image pipeline does, and
+gated re-anchoring).
 
 :class:`NavTask` is the task, batched over N robots; :class:`CropRowNavEnv` (one robot)
-and :class:`CropRowNavVectorEnv` (N robots) serve it through Gymnasium, and the V1
-classes serve it with :class:`fourws.envs.config.NavV1Config`'s defaults: every
+and :class:`CropRowNavVectorEnv` (N robots) serve it through Gymnasium, and the V1 (V2)
+classes serve it with :class:`fourws.envs.config.NavV1Config`'s (``NavV2Config``'s) defaults: every
 difference between the versions is an option of the config. Episodes are drawn per
 robot by :func:`sample_episode` from that robot's own generator.
 
@@ -22,7 +24,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from fourws.envs.config import NavConfig, NavV1Config
+from fourws.envs.config import NavConfig, NavV1Config, NavV2Config
 from fourws.envs.task import ObsBlock, Task, TaskEnv, TaskVectorEnv
 from fourws.perception.detector import DetectorConfig
 from fourws.perception.sensors import CameraReadings, RowAnchors, make_cameras
@@ -34,8 +36,9 @@ from fourws.sim.planning import LaneGrid, Route, advance_waypoints, manhattan_di
 from fourws.sim.robot import wheel_contact_points
 from fourws.sim.world import World
 
-__all__ = ["CropRowNavEnv", "CropRowNavV1Env", "CropRowNavV1VectorEnv", "CropRowNavVectorEnv", "Episode", "NavTask",
-           "NavV1Task", "max_wheel_speed", "sample_episode", "steering_rule"]
+__all__ = ["CropRowNavEnv", "CropRowNavV1Env", "CropRowNavV1VectorEnv", "CropRowNavV2Env", "CropRowNavV2VectorEnv",
+           "CropRowNavVectorEnv", "Episode", "NavTask", "NavV1Task", "NavV2Task", "max_wheel_speed", "sample_episode",
+           "steering_rule"]
 
 #: Observations are positions divided by this (m) and clipped to [-1, 1].
 POSITION_SCALE = 5.0
@@ -207,7 +210,8 @@ class NavTask(Task):
         self.cameras = make_cameras(cfg.camera_mode, cfg.cameras[:2], self.detector, n, px_per_m=cfg.px_per_m,
                                     photometric=cfg.photometric, cache_size=cache, lines=anchoring,
                                     noise=cfg.camera_noise)
-        self.anchors = RowAnchors(cfg.cameras[:2], self.detector, n, cache) if anchoring else None
+        gate = math.inf if cfg.anchor_gate is None else cfg.anchor_gate
+        self.anchors = RowAnchors(cfg.cameras[:2], self.detector, n, cache, gate=gate) if anchoring else None
         # The steering configuration and driving direction the next step applies.
         self.rule_mode = np.full(n, _SYMMETRIC, dtype=np.int64)
         self.rule_direction = np.ones(n)
@@ -600,3 +604,27 @@ class CropRowNavV1VectorEnv(TaskVectorEnv):
     """N ``CropRowNav-v1`` robots in one batch (see :class:`fourws.envs.task.TaskVectorEnv`)."""
 
     task_cls = NavV1Task
+
+
+class NavV2Task(NavTask):
+    """The ``CropRowNav-v2`` task: :class:`NavTask` with :class:`fourws.envs.config.NavV2Config`."""
+
+    config_cls = NavV2Config
+
+
+class CropRowNavV2Env(TaskEnv):
+    """``fourws/CropRowNav-v1`` whose cameras err as the image pipeline does (``fourws/CropRowNav-v2``).
+
+    :class:`fourws.envs.config.NavV2Config`: the geometric cameras miss few rows but
+    report rows anywhere in the crop, and rows where none is visible, at the rates
+    measured for the image detector on ``potato_v1``, and the estimate is re-anchored
+    only by sightings within 0.2 m of a row (docs/environments.md, version history).
+    """
+
+    task_cls = NavV2Task
+
+
+class CropRowNavV2VectorEnv(TaskVectorEnv):
+    """N ``CropRowNav-v2`` robots in one batch (see :class:`fourws.envs.task.TaskVectorEnv`)."""
+
+    task_cls = NavV2Task

@@ -106,6 +106,16 @@ SPECS: dict[str, EnvSpec] = {
             baselines=("pd", "heuristic", "random"),
         ),
         EnvSpec(
+            id="fourws/CropRowNav-v2",
+            task="fourws.envs.nav:NavV2Task",
+            entry_point="fourws.envs.nav:CropRowNavV2Env",
+            vector_entry_point="fourws.envs.nav:CropRowNavV2VectorEnv",
+            summary="v1 with the image pipeline's camera errors, gated",
+            max_episode_steps=500,
+            default_policy="ppo_croprownav_v2",
+            baselines=("pd", "heuristic", "random"),
+        ),
+        EnvSpec(
             id="fourws/RowTracking-v0",
             task="fourws.envs.row_tracking:RowTrackingTask",
             entry_point="fourws.envs.row_tracking:RowTrackingEnv",

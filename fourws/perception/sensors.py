@@ -42,7 +42,8 @@ from fourws.sim.conditions import ConditionState, NoiseStreams
 from fourws.sim.field import Field, TopDown, render_topdown
 from fourws.sim.validation import ConfigError, check_real
 
-__all__ = ["CameraNoise", "CameraReadings", "GeometricCameras", "ImageCameras", "RowAnchors", "make_cameras"]
+__all__ = ["IMAGE_MATCHED_NOISE", "CameraNoise", "CameraReadings", "GeometricCameras", "ImageCameras", "RowAnchors",
+           "make_cameras"]
 
 
 class CameraReadings(NamedTuple):
@@ -74,19 +75,43 @@ class CameraNoise:
     ``dropout`` (the reading is then the detector's "nothing seen" default), and a
     detected row's centre column gets Gaussian noise of ``offset_std`` px, which the
     track error (``|centre - camera centre|``, capped at the default error) inherits.
-    Noise comes from each robot's sensor stream (``set_field``'s ``rng``).
+    With probability ``outlier`` a detected row's centre is instead a column drawn
+    uniformly over the crop (the detector took a weed patch or the neighbouring row),
+    and where the geometry sees no row the detector reports one with probability
+    ``false_detection``, its centre uniform over the crop too. Noise comes from each
+    robot's sensor stream (``set_field``'s ``rng``).
 
     Attributes:
         dropout: probability of missing a visible row, in [0, 1).
         offset_std: standard deviation of the detected centre column, px of the crop.
+        outlier: probability that a detection's centre is anywhere in the crop, in [0, 1].
+        false_detection: probability of a detection where no row is visible, in [0, 1).
     """
 
     dropout: float = 0.1
     offset_std: float = 5.0
+    outlier: float = 0.0
+    false_detection: float = 0.0
 
     def __post_init__(self) -> None:
         check_real("CameraNoise.dropout", self.dropout, low=0.0, high=1.0, high_open=True)
         check_real("CameraNoise.offset_std", self.offset_std, low=0.0)
+        check_real("CameraNoise.outlier", self.outlier, low=0.0, high=1.0)
+        check_real("CameraNoise.false_detection", self.false_detection, low=0.0, high=1.0, high_open=True)
+
+    @property
+    def gross(self) -> bool:
+        """Whether the model makes gross errors (outliers or false detections)."""
+        return self.outlier > 0.0 or self.false_detection > 0.0
+
+
+# The image detector's errors on potato_v1, measured against the exact geometry on the
+# PD follower's paths (100 episodes from seed 60000, apart from the test and validation
+# episodes; `python examples/camera_error_model.py`, docs/conditions.md): 2.6 % of
+# visible rows missed, 9.4 % of frames without a visible row reporting one, and
+# detection offsets of a 3.1 px core with 14 % anywhere in the crop by the first fit,
+# which fixed these values before any training (the example's weighted fit: 3.3 px, 13 %).
+IMAGE_MATCHED_NOISE = CameraNoise(dropout=0.025, offset_std=3.0, outlier=0.14, false_detection=0.09)
 
 
 def _checked_cameras(cameras: tuple[CameraConfig, ...], detector: DetectorConfig) -> tuple[CameraConfig, ...]:
@@ -120,8 +145,13 @@ class GeometricCameras:
         # Noise moves the row centre, from which the error is recomputed.
         self.lines = lines or noise is not None
         if noise is not None:
-            self._noise = NoiseStreams(n, 2 * len(self.cameras), "camera noise (set_field(..., rng=Generator))")
-            self._dropout_z = NormalDist().inv_cdf(noise.dropout) if noise.dropout > 0.0 else -math.inf
+            # Gross errors take two more numbers per camera (an event and a column); without
+            # them the streams stay two wide, so models without gross errors read the
+            # numbers they always read.
+            width = (4 if noise.gross else 2) * len(self.cameras)
+            self._noise = NoiseStreams(n, width, "camera noise (set_field(..., rng=Generator))")
+            self._dropout_z = _below(noise.dropout)
+            self._outlier_z, self._false_z = _below(noise.outlier), _below(noise.false_detection)
         front = self.cameras[0]
         # A rear camera mounted as the front one turned by pi sees what the front camera
         # would see from the same spot with the heading turned by pi: one call for both
@@ -216,14 +246,36 @@ class GeometricCameras:
     def _noisy(self, error: np.ndarray, detected: np.ndarray, centre_u: np.ndarray,
                idx: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = len(self.cameras)
+        noise = cast(CameraNoise, self.noise)  # (called only with a noise model)
         e = self._noise.draw(idx)
-        # A standard normal below the dropout quantile is an event of probability dropout.
-        detected = detected & (e[:, :c] >= self._dropout_z)
-        # (Called only with a noise model.)
-        centre_u = np.where(detected, centre_u + cast(CameraNoise, self.noise).offset_std * e[:, c:], np.nan)
         det = self.detector
+        # A standard normal below the quantile of p is an event of probability p.
+        visible = detected
+        detected = visible & (e[:, :c] >= self._dropout_z)
+        centre_u = np.where(detected, centre_u + noise.offset_std * e[:, c:2 * c], np.nan)
+        if noise.gross:
+            event = e[:, 2 * c:3 * c]
+            wild = np.where(visible, detected & (event < self._outlier_z), event < self._false_z)
+            if wild.any():
+                detected = detected | wild
+                centre_u = np.where(wild, det.crop_width * _normal_cdf(e[:, 3 * c:]), centre_u)
         error = np.where(detected, np.minimum(np.abs(centre_u - det.centre_u), det.default_error), det.default_error)
         return error, detected, centre_u
+
+
+def _below(p: float) -> float:
+    """The standard normal quantile of probability ``p`` (-inf for 0, +inf for 1)."""
+    return -math.inf if p <= 0.0 else math.inf if p >= 1.0 else NormalDist().inv_cdf(p)
+
+
+# The standard normal CDF tabulated for np.interp: vectorised, and within 1e-6 of exact.
+_CDF_Z = np.linspace(-9.0, 9.0, 8193)
+_CDF = np.array([NormalDist().cdf(z) for z in _CDF_Z])
+
+
+def _normal_cdf(z: np.ndarray) -> np.ndarray:
+    """The standard normal CDF of ``z``, elementwise: standard normals to uniforms on [0, 1]."""
+    return np.interp(z, _CDF_Z, _CDF)
 
 
 class ImageCameras:
@@ -315,12 +367,15 @@ class RowAnchors:
         n: number of robots.
         cache_size: fields whose row segments are kept.
         gain: (lateral, heading) fractions of each error a sighting removes (:data:`GAIN`).
+        gate: sightings farther than this (m) across from the nearest row are rejected
+            (infinite: every sighting is used).
     """
 
     def __init__(self, cameras: tuple[CameraConfig, ...], detector: DetectorConfig, n: int,
-                 cache_size: int = 64, gain: tuple[float, float] = GAIN) -> None:
+                 cache_size: int = 64, gain: tuple[float, float] = GAIN, gate: float = math.inf) -> None:
         self.n = n
         self.gain = gain
+        self.gate = gate
         self._inverse = [np.linalg.inv(cam.body_homography) for cam in cameras]
         self._u0 = float(detector.crop[0])
         self._v = detector.crop[1] + 0.5 * (detector.crop_height - 1)
@@ -353,4 +408,4 @@ class RowAnchors:
         for c, inverse in enumerate(self._inverse):
             h = inverse[:, 0:1] * u[:, c] + inverse[:, 1:2] * self._v + inverse[:, 2:3]  # (3, k)
             body[:, c] = (h[:2] / h[2]).T
-        state.anchor(robots, body, seen, self.start[robots], self.end[robots], self.gain)
+        state.anchor(robots, body, seen, self.start[robots], self.end[robots], self.gain, self.gate)

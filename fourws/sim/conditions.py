@@ -346,7 +346,8 @@ class ConditionState:
     # --- re-anchoring -----------------------------------------------------------------
 
     def anchor(self, idx: np.ndarray, body_points: np.ndarray, seen: np.ndarray, seg_start: np.ndarray,
-               seg_end: np.ndarray, gain: tuple[float, float] = (1.0, 1.0)) -> None:
+               seg_end: np.ndarray, gain: tuple[float, float] = (1.0, 1.0),
+               gate: float | np.ndarray = math.inf) -> np.ndarray:
         """Re-anchor the estimates of robots ``idx`` to the row points their cameras see.
 
         A camera that detects a crop row sees a point of that row's centreline, at
@@ -364,6 +365,10 @@ class ConditionState:
         half a row spacing) anchors the robot to the wrong row, as it would a real one.
         ``gain`` = (lateral, heading) in (0, 1]: the fraction of each error removed,
         a complementary filter that averages noisy sightings over about 1 / gain steps.
+        ``gate`` (m, scalar or (k,)): a sighting farther than this from the nearest row
+        is rejected as a false reading (innovation gating); infinite accepts all.
+
+        Returns the (k, C) sightings used (``seen`` after the gate).
         """
         est = self.estimated_pose
         k, n_cams = seen.shape
@@ -381,7 +386,9 @@ class ConditionState:
         rows = np.arange(k)[:, None]
         direction = d[rows, 0, best] / np.sqrt(length2[rows, 0, best])[..., None]
         normal = np.stack((-direction[..., 1], direction[..., 0]), axis=-1)
-        residual = np.where(seen, (rel[rows, np.arange(n_cams), best] * normal).sum(-1), 0.0)
+        residual = (rel[rows, np.arange(n_cams), best] * normal).sum(-1)
+        seen = seen & (np.abs(residual) <= np.reshape(gate, (-1, 1)))
+        residual = np.where(seen, residual, 0.0)
         lever = (offset * direction).sum(-1)
         # Two sightings far enough apart along the row: lateral error and heading error.
         pair = (seen.sum(axis=1) >= 2) & (np.abs(lever[:, 0] - lever[:, -1]) > 0.2) if n_cams > 1 else \
@@ -394,3 +401,4 @@ class ConditionState:
         shift_normal = normal[np.arange(k), first]
         est[idx, :2] -= (gain[0] * lateral)[:, None] * shift_normal
         est[idx, 2] = np.mod(est[idx, 2] - gain[1] * heading_error + math.pi, 2.0 * math.pi) - math.pi
+        return seen

@@ -1,8 +1,8 @@
-"""What a CropRowNav-v1 step costs against a CropRowNav-v0 step (target: at most 1.5x).
+"""What a CropRowNav-v1 (and -v2) step costs against a CropRowNav-v0 step (target: at most 1.5x).
 
 CPU time of this process per step (``time.process_time``), single env and native vector
-env, v0 and v1 measured alternately in the same process so that machine load drifts
-hit both alike; the ratio is the figure. Actions come from the PD follower, so the
+env, v0, v1 and v2 measured alternately in the same process so that machine load drifts
+hit them alike; the ratios are the figures. Actions come from the PD follower, so the
 steps include the resets real episodes cause (v1 ends more episodes early, on crop
 contact, and so resets more often).
 """
@@ -16,7 +16,8 @@ import fourws  # noqa: F401
 from fourws.envs.spec import get_spec
 from fourws.rl.controllers import WaypointPD
 
-V0, V1 = "fourws/CropRowNav-v0", "fourws/CropRowNav-v1"
+V0 = "fourws/CropRowNav-v0"
+NEWER = ("fourws/CropRowNav-v1", "fourws/CropRowNav-v2")
 
 
 def _cost(env_id: str, n: int, steps: int) -> float:
@@ -45,15 +46,17 @@ def _cost(env_id: str, n: int, steps: int) -> float:
 def run(quick: bool = False) -> list[dict]:
     rows = []
     for n, steps in ((0, 1000 if quick else 5000), (256, 50 if quick else 300)):
-        v0, v1 = [], []
+        cost: dict[str, list[float]] = {env_id: [] for env_id in (V0, *NEWER)}
         for _ in range(1 if quick else 3):
-            v0.append(_cost(V0, n, steps))
-            v1.append(_cost(V1, n, steps))
+            for env_id in cost:
+                cost[env_id].append(_cost(env_id, n, steps))
         label = "single env" if n == 0 else f"vector env N={n}"
-        rows.append({"name": f"{label}: v0 CPU time per env-step", "value": 1e6 * min(v0), "unit": "us",
-                     "target": "-"})
-        rows.append({"name": f"{label}: v1 CPU time per env-step", "value": 1e6 * min(v1), "unit": "us",
-                     "target": "-"})
-        rows.append({"name": f"{label}: v1 / v0", "value": float(np.min(v1) / np.min(v0)), "unit": "x",
-                     "target": "<= 1.5"})
+        for env_id, times in cost.items():
+            version = env_id.rsplit("-", 1)[1]
+            rows.append({"name": f"{label}: {version} CPU time per env-step", "value": 1e6 * min(times), "unit": "us",
+                         "target": "-"})
+        for env_id in NEWER:
+            version = env_id.rsplit("-", 1)[1]
+            rows.append({"name": f"{label}: {version} / v0", "value": float(min(cost[env_id]) / min(cost[V0])),
+                         "unit": "x", "target": "<= 1.5"})
     return rows

@@ -24,13 +24,17 @@ fourws/CropRowNav-v0: &ppo
 # constant rate at 500k steps (it degrades after that), 74.8 % with the decayed rate at
 # 1M, 79.5 % with the entropy bonus too, 91.7 % with 64 robots (16384 steps per update).
 # Without VecNormalize, 2M steps reach 42-72 % on the training-time evaluation episodes.
-fourws/CropRowNav-v1:
+fourws/CropRowNav-v1: &ppo_v1
   <<: *ppo
   n_envs: 64
   n_timesteps: 1000000
   learning_rate: lin_3e-4
   ent_coef: 0.01
   normalize: true
+
+# CropRowNav-v2 differs from v1 only in its cameras' errors: v1's hyperparameters.
+fourws/CropRowNav-v2:
+  <<: *ppo_v1
 
 fourws/RowTracking-v0:
   <<: *ppo
