@@ -109,8 +109,8 @@ class CameraNoise:
 # PD follower's paths (100 episodes from seed 60000, apart from the test and validation
 # episodes; `python examples/camera_error_model.py`, docs/conditions.md): 2.6 % of
 # visible rows missed, 9.4 % of frames without a visible row reporting one, and
-# detection offsets of a 3.1 px core with 14 % anywhere in the crop by the first fit,
-# which fixed these values before any training (the example's weighted fit: 3.3 px, 13 %).
+# detection offsets of a 3.3 px core with 13 % anywhere in the crop. These values were
+# rounded from a first measurement of the same episodes before any v2 training, and kept.
 IMAGE_MATCHED_NOISE = CameraNoise(dropout=0.025, offset_std=3.0, outlier=0.14, false_detection=0.09)
 
 
