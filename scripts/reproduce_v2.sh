@@ -54,6 +54,15 @@ if [ "$STAGE" != train ]; then
     $E --trust --policy runs/v2-envs64-seed1 --camera $camera --ablate track_error --ablate-scope input \
       --out runs/eval-v2/v2-envs64-seed1-potato_v1-$camera-blind-input
   done
+  # The other layouts (the error model and the gate as calibrated on potato_v1).
+  for layout in potato potato_large maize basil; do
+    for policy in random heuristic pd $(for seed in $SEEDS; do echo runs/v2-envs64-seed"$seed"; done); do
+      $E --trust --policy "$policy" --layout $layout --out runs/eval-v2/"$(basename "$policy")"-$layout-geometric
+    done
+    for policy in pd runs/v2-envs64-seed1; do
+      $E --trust --policy $policy --layout $layout --camera image --out runs/eval-v2/"$(basename $policy)"-$layout-image
+    done
+  done
   python scripts/results_table_v1.py runs/eval-v2
   fourws curves runs/v2-envs64-seed* --band minmax --out docs/img/v2_curves.png
 fi
