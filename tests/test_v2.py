@@ -1,4 +1,5 @@
-"""CropRowNav-v2: v1 with the image pipeline's camera errors (outliers and false detections)."""
+"""CropRowNav-v2: v1 with the image pipeline's camera errors (outliers and false detections)
+and gated re-anchoring."""
 
 from __future__ import annotations
 
