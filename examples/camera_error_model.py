@@ -10,7 +10,7 @@ without errors). Compared frame by frame, per camera:
 
 The offsets are then fitted by the model of :class:`fourws.perception.sensors.CameraNoise`:
 a Gaussian core of ``offset_std`` px, and a fraction ``outlier`` of detections anywhere
-in the crop (least squares on the fractions of offsets beyond 3-100 px). Printed: the
+in the crop (weighted least squares on the fractions of offsets beyond 3-100 px). Printed: the
 measured rates and fractions, and the fitted ``CameraNoise`` beside the one CropRowNav-v2
 uses (:data:`fourws.perception.sensors.IMAGE_MATCHED_NOISE`).
 
@@ -41,13 +41,15 @@ THRESHOLDS = np.array([3.0, 5.0, 10.0, 15.0, 30.0, 60.0, 100.0])
 @dataclass(frozen=True)
 class Frames:
     """Per frame (a camera at a step): whether the geometry and the sensor see a row, and
-    where (px); frames are in step order, both cameras per step, ``episode`` numbering them."""
+    where (px); frames are in step order, both cameras per step, ``episode`` numbering them.
+    ``width`` is the detector's crop width, px."""
 
     visible: np.ndarray
     detected: np.ndarray
     true_u: np.ndarray
     centre_u: np.ndarray
     episode: np.ndarray
+    width: float
 
 
 def measure(episodes: int, seed: int, sensor: str = "image") -> Frames:
@@ -74,7 +76,7 @@ def measure(episodes: int, seed: int, sensor: str = "image") -> Frames:
             out.append((a.detected[0], b.detected[0], a.centre_u[0], b.centre_u[0], np.full(2, k)))
             if terminated or truncated:
                 break
-    return Frames(*(np.concatenate(x) for x in zip(*out)))
+    return Frames(*(np.concatenate(x) for x in zip(*out)), width=float(det.crop_width))
 
 
 def exceedance(frames: Frames) -> np.ndarray:
@@ -104,14 +106,14 @@ def model_exceedance(offset_std: float, outlier: float, true_u: np.ndarray, widt
     return (1.0 - outlier) * core + outlier * (1.0 - near.mean(axis=0))
 
 
-def fit(frames: Frames, width: float) -> CameraNoise:
+def fit(frames: Frames) -> CameraNoise:
     """The :class:`CameraNoise` whose offsets match ``frames``' exceedance fractions best (grid search)."""
     data = exceedance(frames)
     both = frames.visible & frames.detected
     true_u = frames.true_u[both]
     # Each fraction weighted by its binomial variance, so the rare far offsets count as much as the near ones.
     weight = 1.0 / np.maximum(data * (1.0 - data), 1e-4)
-    best = min((float(np.sum(weight * (model_exceedance(s, p, true_u, width) - data) ** 2)), s, p)
+    best = min((float(np.sum(weight * (model_exceedance(s, p, true_u, frames.width) - data) ** 2)), s, p)
                for s in np.arange(1.0, 8.01, 0.1) for p in np.arange(0.0, 0.4001, 0.005))
     return CameraNoise(dropout=float(np.mean(~frames.detected[frames.visible])),
                        offset_std=round(float(best[1]), 1), outlier=round(float(best[2]), 3),
@@ -128,7 +130,6 @@ def main() -> None:
     args = parser.parse_args()
     episodes = 2 if args.quick else args.episodes
     frames = measure(episodes, args.seed, args.sensor)
-    width = gym.make("fourws/CropRowNav-v1").unwrapped.task.detector.crop_width
     print(f"{len(frames.visible)} frames ({episodes} episodes from seed {args.seed}, {args.sensor} sensor); "
           f"the geometry sees a row in {frames.visible.mean():.1%}")
     print(f"missed rows {np.mean(~frames.detected[frames.visible]):.1%}, "
@@ -136,7 +137,7 @@ def main() -> None:
     print("offsets beyond " + ", ".join(f"{t:g} px {f:.1%}" for t, f in zip(THRESHOLDS, exceedance(frames))))
     after, overall = persistence(frames)
     print(f"an offset beyond 15 px follows one at the previous step {after:.0%} of the time ({overall:.0%} overall)")
-    print(f"fitted   {fit(frames, width)}")
+    print(f"fitted   {fit(frames)}")
     print(f"v2 uses  {IMAGE_MATCHED_NOISE}")
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import sys
 from pathlib import Path
 from statistics import NormalDist
 
@@ -38,6 +39,8 @@ def _example(name: str):
     """The module of ``examples/NAME.py``."""
     spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    # Registered first: dataclasses look their module up while the class is made.
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 
@@ -123,7 +126,7 @@ def test_the_calibration_fit_gives_back_the_model_it_is_applied_to():
     # recover IMAGE_MATCHED_NOISE: the estimator agrees with the model it estimates.
     module = _example("camera_error_model")
     frames = module.measure(12, 61_000, "v2")
-    fitted = module.fit(frames, DetectorConfig().crop_width)
+    fitted = module.fit(frames)
     visible, invisible = frames.visible.sum(), (~frames.visible).sum()
     truth = IMAGE_MATCHED_NOISE
     assert binomial_ok(fitted.dropout, truth.dropout, visible)

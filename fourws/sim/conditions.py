@@ -347,7 +347,7 @@ class ConditionState:
 
     def anchor(self, idx: np.ndarray, body_points: np.ndarray, seen: np.ndarray, seg_start: np.ndarray,
                seg_end: np.ndarray, gain: tuple[float, float] = (1.0, 1.0),
-               gate: float | np.ndarray = math.inf) -> np.ndarray:
+               gate: float = math.inf) -> np.ndarray:
         """Re-anchor the estimates of robots ``idx`` to the row points their cameras see.
 
         A camera that detects a crop row sees a point of that row's centreline, at
@@ -365,7 +365,7 @@ class ConditionState:
         half a row spacing) anchors the robot to the wrong row, as it would a real one.
         ``gain`` = (lateral, heading) in (0, 1]: the fraction of each error removed,
         a complementary filter that averages noisy sightings over about 1 / gain steps.
-        ``gate`` (m, scalar or (k,)): a sighting farther than this from the nearest row
+        ``gate`` (m): a sighting farther than this from the nearest row
         is rejected as a false reading (innovation gating); infinite accepts all.
 
         Returns the (k, C) sightings used (``seen`` after the gate).
@@ -387,7 +387,7 @@ class ConditionState:
         direction = d[rows, 0, best] / np.sqrt(length2[rows, 0, best])[..., None]
         normal = np.stack((-direction[..., 1], direction[..., 0]), axis=-1)
         residual = (rel[rows, np.arange(n_cams), best] * normal).sum(-1)
-        seen = seen & (np.abs(residual) <= np.reshape(gate, (-1, 1)))
+        seen = seen & (np.abs(residual) <= gate)
         residual = np.where(seen, residual, 0.0)
         lever = (offset * direction).sum(-1)
         # Two sightings far enough apart along the row: lateral error and heading error.

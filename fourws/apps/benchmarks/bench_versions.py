@@ -10,7 +10,6 @@ contact, and so resets more often).
 import time
 
 import gymnasium as gym
-import numpy as np
 
 import fourws  # noqa: F401
 from fourws.envs.spec import get_spec
