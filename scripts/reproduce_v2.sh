@@ -21,7 +21,17 @@ if [ "$STAGE" != eval ]; then
     # Model selection on validation episodes only; trusted: our own runs' VecNormalize pickles.
     fourws eval --env $ENV --policy runs/v2-envs64-seed"$seed" --trust --seed 50000 --out runs/val-v2/v2-envs64-seed"$seed"
   done
-  BEST=$(python -c 'import json, sys; print(max(sys.argv[1:], key=lambda d: json.load(open(d + "/summary.json"))["safe_success_rate"]).split("/")[-1])' runs/val-v2/v2-envs64-seed*)
+  # Image fine-tuning: each seed trained on for 200k steps with image cameras, at a constant
+  # learning rate of 1e-4 (a third of the rate the runs started with; theirs had decayed to 0).
+  for seed in $SEEDS; do
+    fourws train --env $ENV --init runs/v2-envs64-seed"$seed" --trust --timesteps 200000 --seed "$seed" \
+      --set learning_rate=1e-4 --env-kwargs '{"camera_mode": "image"}' --out runs/v2ft-image-seed"$seed"
+    for name in v2-envs64-seed"$seed" v2ft-image-seed"$seed"; do
+      fourws eval --env $ENV --policy runs/$name --trust --seed 50000 --camera image --workers 2 \
+        --out runs/val-v2/$name-image
+    done
+  done
+  BEST=$(python -c 'import json, sys; print(max(sys.argv[1:], key=lambda d: json.load(open(d + "/summary.json"))["safe_success_rate"]).split("/")[-1])' $(for seed in $SEEDS; do echo runs/val-v2/v2-envs64-seed"$seed"; done))
   fourws eval --env $ENV --policy runs/"$BEST" --trust --seed 10000 --out runs/"$BEST"/eval
   fourws ship runs/"$BEST" --name ppo_croprownav_v2 --trust --eval runs/"$BEST"/eval/results.json
 fi
@@ -43,11 +53,16 @@ if [ "$STAGE" != train ]; then
   done
   $E --policy pd --ablate track_error --out runs/eval-v2/pd-potato_v1-geometric-blind
   fourws eval --env $ENV --episodes 420 --seed 50000 --policy pd --out runs/val-v2/pd
+  fourws eval --env $ENV --episodes 420 --seed 50000 --policy pd --camera image --workers 2 --out runs/val-v2/pd-image
   for seed in $SEEDS; do
     name=v2-envs64-seed"$seed"
     $E --trust --policy runs/$name --out runs/eval-v2/$name-potato_v1-geometric
     $E --trust --policy runs/$name --ablate track_error --out runs/eval-v2/$name-potato_v1-geometric-blind
     $E --trust --policy runs/$name --camera image --out runs/eval-v2/$name-potato_v1-image
+    name=v2ft-image-seed"$seed"
+    for camera in geometric image; do
+      $E --trust --policy runs/$name --camera $camera --out runs/eval-v2/$name-potato_v1-$camera
+    done
   done
   # How much the shipped seed (seed 1) reads its track-error input itself (the input alone blinded).
   for camera in geometric image; do

@@ -30,7 +30,8 @@ import numpy as np
 from fourws.rl.evaluation import mcnemar_exact
 
 ENV = "fourws/CropRowNav-v1"
-# Row labels of the training runs v1-NAME-seedS (v2-NAME-seedS on CropRowNav-v2) of scripts/reproduce_v1.sh.
+# Row labels of the training runs v1-NAME-seedS (v2-NAME-seedS on CropRowNav-v2) of scripts/reproduce_v1.sh,
+# and of v2ft-image-seedS, the v2 seeds fine-tuned with images (scripts/reproduce_v2.sh).
 RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
               "big": "PPO+VecNormalize, linear lr, 256×256",
               "ent": "PPO+VecNormalize, linear lr, entropy 0.01, 8 robots",
@@ -39,15 +40,16 @@ RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr"
               "envs128": "PPO+VecNormalize, linear lr, entropy 0.01, 128 robots",
               "envs64-2m": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots, 2M steps",
               "td3long": "TD3, 200k steps",
-              "residual-envs64": "residual PPO on the PD follower, shipped hyperparameters, 64 robots"}
-# Paired with the PD follower: the shipped hyperparameters' runs, the same with the paper's 8 robots, and
-# the residual on the PD follower with them (its run directory holds its last evaluation).
-PAIRED_GROUPS = ("envs64", "ent", "residual-envs64")
+              "residual-envs64": "residual PPO on the PD follower, shipped hyperparameters, 64 robots",
+              "ft-image": "PPO fine-tuned with images (200k steps)"}
+# Paired with the PD follower: the shipped hyperparameters' runs, the same with the paper's 8 robots, the
+# residual on the PD follower with them (its run directory holds its last evaluation) and the v2 fine-tuning.
+PAIRED_GROUPS = ("envs64", "ent", "residual-envs64", "ft-image")
 
 
 def _label(policy: str) -> str:
     name = Path(policy).name
-    seed = re.fullmatch(r"v\d+-([\w-]+)-seed(\d+)", name)
+    seed = re.fullmatch(r"v\d+-?([\w-]+)-seed(\d+)", name)
     if seed:
         algo = RUN_LABELS.get(seed.group(1), seed.group(1).upper())
         return f"{algo} seed {seed.group(2)}"

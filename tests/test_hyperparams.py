@@ -1,6 +1,7 @@
 """Hyperparameter files in rl-zoo's format, overrides, VecNormalize and the periodic evaluation."""
 
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -185,3 +186,57 @@ def test_cli_hyperparams_set_and_the_announced_default_length(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "bad").exists()
+
+
+def _weights(model_zip):
+    return {k: v.numpy() for k, v in load_model(model_zip).policy.state_dict().items()}
+
+
+def test_fine_tuning_starts_from_the_policys_weights_and_statistics(tmp_path):
+    path = tmp_path / "ppo.yml"
+    path.write_text(USER_FILE)
+    source, tuned = tmp_path / "source", tmp_path / "tuned"
+    kwargs = {"hyperparams": path, "progress_bar": False, "env_kwargs": {"episode_pool": 4}}
+    train("ppo", NAV, 128, seed=0, out=source, **kwargs)
+    # At learning rate 0 the updates change nothing: the run ends with the weights it started from.
+    train("ppo", NAV, 64, seed=1, out=tuned, init=source, trusted=True, overrides={"learning_rate": 0.0}, **kwargs)
+    before, after = _weights(source / "model.zip"), _weights(tuned / "model.zip")
+    assert before.keys() == after.keys()
+    for key in before:
+        np.testing.assert_array_equal(after[key], before[key], err_msg=key)
+    # The observation statistics carry on, weighted as the source's 128 timesteps, instead of
+    # restarting: the 64 new steps and 2 resets are added to them.
+    stats = pickle.loads((tuned / "vecnormalize.pkl").read_bytes()).obs_rms
+    assert stats.count == 128 + 64 + 2
+    meta = json.loads((tuned / "run.json").read_text())
+    assert meta["timesteps_done"] == 64 and meta["init"]["policy"] == str(source)
+    assert meta["init"]["model_sha256"] == json.loads((source / "run.json").read_text())["model_sha256"]
+    assert f"--init {source} --trust" in meta["command"]
+
+
+def test_fine_tuning_refuses_a_policy_that_does_not_fit(tmp_path, capsys):
+    path = tmp_path / "ppo.yml"
+    path.write_text(USER_FILE)
+    source = tmp_path / "source"
+    train("ppo", NAV, 64, seed=0, out=source, hyperparams=path, progress_bar=False, env_kwargs={"episode_pool": 4})
+    bad = tmp_path / "bad"
+    for kwargs, error, message in (
+            ({"init": source}, UntrustedFileError, "--trust"),  # its statistics are a pickle
+            ({"init": "pd"}, ConfigError, "must be a trained stable-baselines3 policy"),
+            ({"init": source, "trusted": True, "algo": "a2c", "hyperparams": None}, ConfigError, "is a PPO policy"),
+            ({"init": source, "trusted": True, "hyperparams": None}, ConfigError, "observation normalisation"),
+            ({"init": source, "out": source, "resume": True}, ConfigError, "pass one of them"),
+            ({"init": tmp_path / "none"}, FileNotFoundError, "no policy file")):
+        args = {"algo": "ppo", "env_id": NAV, "timesteps": 64, "out": bad, "hyperparams": path, "progress_bar": False,
+                **kwargs}
+        with pytest.raises(error, match=message):
+            train(**args)
+        assert not bad.exists()
+    # Another environment's observations do not fit the network: refused, and nothing is left behind.
+    row = tmp_path / "row.yml"
+    row.write_text(USER_FILE.replace(NAV, "fourws/RowTracking-v0"))
+    assert main(["train", "--env", "fourws/RowTracking-v0", "--hyperparams", str(row), "--init", str(source),
+                 "--trust", "--timesteps", "64", "--out", str(bad), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not fit this run's network" in err, err
+    assert not bad.exists()

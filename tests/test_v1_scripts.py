@@ -185,19 +185,21 @@ def test_paired_table_counts_each_episode_once_and_tests_the_discordant_ones(tmp
     _fake_eval(tmp_path, "e", "/runs/v1-linlr-seed1", ppo)  # not a paired group
     _fake_eval(tmp_path, "f", "/runs/v1-ent-seed1", ppo)  # the 8-robot group is paired too
     _fake_eval(tmp_path, "g", "/runs/v1-residual-envs64-seed0", ppo)  # and the residual with 64 robots
+    _fake_eval(tmp_path, "h", "/runs/v2ft-image-seed2", ppo)  # and v2's seeds fine-tuned with images
     summaries = rt.rows(tmp_path)
     paired = rt.paired_table(summaries).splitlines()
     assert [row.split("|")[1].strip() for row in paired[2:]] == [
+        "PPO fine-tuned with images (200k steps) seed 2",
         "PPO+VecNormalize, linear lr, entropy 0.01, 8 robots seed 1",
         "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots seed 1",  # robot counts in order
         "residual PPO on the PD follower, shipped hyperparameters, 64 robots seed 0"]  # nothing else
-    cells = [c.strip() for c in paired[3].strip("|").split("|")]
+    cells = [c.strip() for c in paired[2].strip("|").split("|")]
     assert cells[3:7] == ["2", "3", "1", "1"]
     assert cells[7] == f"+{100 * 2 / 7:.1f} points"
     assert float(cells[8]) == pytest.approx(0.625, abs=0.01)  # 2 * (1 + 4) / 16, to 2 digits
     # Every episode is solved by someone: 10005 by PD alone, 10006 by the heuristic alone.
     assert rt.solved_by_any(summaries) == ("* potato_v1, geometric: 7 of 7 episodes solved safely by at least one "
-                                           "of 6 policies")
+                                           "of 7 policies")
     _fake_eval(tmp_path, "d", "/runs/v1-envs64-seed2", ppo, seed=20_000)
     with pytest.raises(ValueError, match="same episodes"):
         rt.paired_table(rt.rows(tmp_path))

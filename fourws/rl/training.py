@@ -136,8 +136,9 @@ def _quote(text: str) -> str:
 
 
 def train_command(algo: str, env_id: str, timesteps: int, seed: int, n_envs: int, env_kwargs: dict[str, Any],
-                  out: Path, hyperparams: str | Path | None = None, overrides: dict[str, Any] | None = None) -> str:
-    """The ``fourws train`` command that reproduces a run (env options and hyperparameters included)."""
+                  out: Path, hyperparams: str | Path | None = None, overrides: dict[str, Any] | None = None,
+                  init: str | Path | None = None, trusted: bool = False) -> str:
+    """The ``fourws train`` command that reproduces a run (env options, hyperparameters and start included)."""
     cmd = (f"fourws train --algo {algo} --env {_quote(env_id)} --timesteps {timesteps} --seed {seed} "
            f"--n-envs {n_envs}")
     if env_kwargs:
@@ -147,6 +148,8 @@ def train_command(algo: str, env_id: str, timesteps: int, seed: int, n_envs: int
     for key, value in (overrides or {}).items():
         text = value if isinstance(value, str) else json.dumps(value)
         cmd += f" --set {_quote(f'{key}={text}')}"
+    if init is not None:
+        cmd += f" --init {_quote(str(init))}" + (" --trust" if trusted else "")
     return cmd + f" --out {_quote(str(out))}"
 
 
@@ -169,6 +172,8 @@ def train(
     eval_episodes: int = DEFAULT_EVAL_EPISODES,
     eval_seed: int = DEFAULT_EVAL_SEED,
     on_start: Callable[[dict[str, Any]], None] | None = None,
+    init: str | Path | None = None,
+    trusted: bool = False,
 ) -> Path:
     """Train ``algo`` on ``env_id`` and save the run; returns the model path.
 
@@ -189,7 +194,8 @@ def train(
             (:data:`DEFAULT_N_ENVS` in the shipped files). PPO keeps the file's steps per update.
         env_kwargs: environment options (``NavConfig`` / ``RowTrackingConfig`` fields).
         progress_bar: show a tqdm/rich progress bar.
-        threads: torch CPU threads (1 is fastest for these small networks).
+        threads: CPU threads of torch and of OpenCV's image warps (1 is fastest for
+            these small networks, and lets runs share the cores).
         overwrite: replace the run already in ``out`` (else it is refused).
         resume: continue the run in ``out`` up to ``timesteps`` in total, from its newest
             model (``model.zip`` or ``checkpoints/model_STEPS.zip``); the run's own
@@ -212,16 +218,27 @@ def train(
         on_start: called once everything is checked, just before training, with
             ``timesteps``, ``timesteps_from_file`` (not given: the file's), ``n_envs``,
             ``hyperparams_file`` and ``expected_s`` (rough wall time, s).
+        init: fine-tune: start from the weights of this trained policy (a shipped name,
+            a run directory or a ``model.zip`` of ``algo`` with the same observation and
+            action spaces) instead of random ones; see :func:`_init_source`. The new run
+            counts its ``timesteps`` from 0 and records the policy and its hash.
+        trusted: allow unpickling the VecNormalize statistics of an ``init`` run
+            directory (a shipped policy keeps them as plain data).
 
     Raises:
         ConfigError: a bad argument, an unknown environment or option, ``n_envs`` not
             dividing PPO's update, ``out`` not writable or holding a run (or, with
-            ``resume``, holding none), nothing left to train, or a bad hyperparameter.
-        FileNotFoundError: no ``hyperparams`` file.
+            ``resume``, holding none), nothing left to train, a bad hyperparameter, or an
+            ``init`` policy that does not fit (another algorithm, other spaces, or
+            observation normalisation where the hyperparameters have none, or the reverse).
+        FileNotFoundError: no ``hyperparams`` file, or no ``init`` policy.
+        UntrustedFileError: ``init`` needs unpickling and ``trusted`` is False.
         MissingExtraError: the ``rl`` extra (torch, stable-baselines3) is missing.
         TrainingInterrupted: Ctrl-C; the run so far was saved.
     """
     done, start_from = 0, None
+    if resume and init is not None:
+        raise ConfigError("resume continues the run in out and init starts a new one from a policy: pass one of them")
     if resume:
         if overwrite:
             raise ConfigError("resume continues the run in out and overwrite replaces it: pass one of them")
@@ -272,6 +289,7 @@ def train(
                       "episodes": check_int("eval_episodes", eval_episodes, low=1),
                       "seed": check_int("eval_seed", eval_seed, low=0, high=2**32 - 1 - eval_episodes)}
     env_kwargs = check_env(env_id, {} if env_kwargs is None else env_kwargs)
+    start = _init_source(init, algo, env_id, hp, trusted) if init is not None else None
     sb3 = import_extra("stable_baselines3", "rl", "training")
     torch = import_extra("torch", "rl", "training")
     if resume:
@@ -286,7 +304,7 @@ def train(
                   "expected_s": hp_files.expected_seconds(algo, timesteps - done, n_envs)})
     try:
         return _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, hp, progress_bar,
-                      threads, checkpoint_every, done, start_from, evaluation, hyperparams, overrides)
+                      threads, checkpoint_every, done, start_from, evaluation, hyperparams, overrides, start)
     except TrainingInterrupted:
         raise
     except BaseException:
@@ -304,6 +322,30 @@ def train(
 
 
 _RESUME_MONITOR = "resume.monitor.csv"
+
+
+def _init_source(init: str | Path, algo: str, env_id: str, hp: Any,
+                 trusted: bool) -> tuple[policies.PolicySource, ObsNormalization | None]:
+    """The policy a fine-tuning run starts from, and its observation normalisation; checked before any work.
+
+    Its weights are loaded without unpickling (as when resuming). VecNormalize's
+    observation statistics carry over, so that the network sees its inputs scaled as
+    it learned them; they keep being updated, weighted as if gathered over the source
+    run's timesteps. The reward statistics are not kept with a policy and start anew.
+    """
+    source = policies.resolve(init, env_id)
+    if source.kind != "sb3":
+        raise ConfigError(f"init must be a trained stable-baselines3 policy (a shipped name, a run directory or a "
+                          f"model.zip), got {str(init)!r}")
+    if source.algo is not None and source.algo != algo:
+        raise ConfigError(f"init {str(init)!r} is a {source.algo.upper()} policy: it cannot start a {algo.upper()} run")
+    norm = policies.obs_normalization(source, trusted=trusted)
+    normalizes = hp.normalize is not None and hp.normalize.get("norm_obs", True)
+    if (norm is not None) != bool(normalizes):
+        raise ConfigError(f"init {str(init)!r} was trained {'with' if norm is not None else 'without'} observation "
+                          f"normalisation and the hyperparameters of {env_id} {'have' if normalizes else 'have no'} "
+                          f"normalize: set normalize to match")
+    return source, norm
 
 
 def _latest_checkpoint(out: Path, meta: dict[str, Any]) -> tuple[int, Path]:
@@ -395,11 +437,16 @@ def _eval_callback(out: Path, env_id: str, env_kwargs: dict[str, Any], every: in
 
 
 def _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, hp, progress_bar, threads,
-           checkpoint_every=None, done=0, start_from=None, evaluation=None, hyperparams=None, overrides=None):
+           checkpoint_every=None, done=0, start_from=None, evaluation=None, hyperparams=None, overrides=None,
+           init=None):
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
+    import cv2
+
     torch.set_num_threads(threads)
+    cv2.setNumThreads(threads)
+    source, norm = init if init is not None else (None, None)
     monitor = out / (_RESUME_MONITOR if start_from is not None else "monitor.csv")
     # A resumed run draws new episodes: its robots are reseeded past the ones already used.
     venv = _make_venv(env_id, n_envs, seed + done, env_kwargs, monitor)
@@ -418,6 +465,8 @@ def _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, h
             # Policy and optimiser state dicts, read with torch.load(weights_only=True): nothing is unpickled.
             model.set_parameters(str(start_from), exact_match=True, device="cpu")
             model.num_timesteps = done
+        if source is not None:
+            _load_init(model, venv, source, norm)
         callbacks = []
         if checkpoint_every:
             callbacks.append(_checkpoint_callback(out, checkpoint_every))
@@ -452,7 +501,9 @@ def _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, h
             "wall_time_s": wall,
             "versions": {"fourws": fourws.__version__, "stable_baselines3": sb3.__version__,
                          "torch": torch.__version__},
-            "command": train_command(algo, env_id, timesteps, seed, n_envs, env_kwargs, out, hyperparams, overrides),
+            "command": train_command(algo, env_id, timesteps, seed, n_envs, env_kwargs, out, hyperparams, overrides,
+                                     source.spec if source is not None else None,
+                                     source is not None and source.shipped is None and norm is not None),
             "model_sha256": sha256_file(model_path),
         }
         if evaluation is not None and (out / EVALUATIONS_FILE).is_file():
@@ -460,6 +511,10 @@ def _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, h
             meta["last_evaluation"] = {k: float(v) for k, v in zip(EVAL_COLUMNS, last)}
         if start_from is not None:
             meta["resumed_from"] = {"file": str(start_from.relative_to(out)), "timesteps": done}
+        if source is not None:
+            meta["init"] = {"policy": source.spec, "shipped": source.shipped, "model_sha256": sha256_file(source.path),
+                            "env_id": source.env_id, "env_kwargs": source.env_kwargs,
+                            "timesteps": source.run.get("timesteps_done")}
         atomic_write_text(out / "run.json", json.dumps(meta, indent=2))
     finally:
         venv.close()
@@ -469,6 +524,22 @@ def _train(sb3, torch, algo, env_id, timesteps, seed, out, n_envs, env_kwargs, h
     if interrupted:
         raise TrainingInterrupted(model_path, int(model.num_timesteps))
     return model_path
+
+
+def _load_init(model: Any, venv: Any, source: policies.PolicySource, norm: ObsNormalization | None) -> None:
+    """Put the weights (and observation statistics) of ``source`` into a freshly built ``model``."""
+    try:
+        model.set_parameters(str(source.path), exact_match=True, device="cpu")  # weights only, as when resuming
+    except (RuntimeError, ValueError, KeyError) as exc:
+        raise ConfigError(f"init {source.spec!r} does not fit this run's network (its observation or action "
+                          f"space, or policy_kwargs, differ): {' '.join(str(exc).split())[:300]}") from exc
+    if norm is not None:
+        rms = venv.obs_rms
+        if rms.mean.shape != norm.mean.shape:
+            raise ConfigError(f"init {source.spec!r} normalises {norm.mean.size} observations, this run has "
+                              f"{rms.mean.size}")
+        rms.mean, rms.var = norm.mean.copy(), norm.var.copy()
+        rms.count = float(source.run.get("timesteps_done") or source.run.get("timesteps") or rms.count)
 
 
 def append_monitor(path: Path, resumed: Path) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from fourws.apps.commands.common import EXIT_INTERRUPTED, USER_ERRORS, error, parse_env_kwargs
+from fourws.apps.commands.common import EXIT_INTERRUPTED, USER_ERRORS, add_trust_argument, error, parse_env_kwargs
 from fourws.rl.constants import ALGOS
 
 __all__ = ["add_arguments", "run"]
@@ -32,6 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="continue the run in --out up to --timesteps in total, from its newest model or "
                              "checkpoint (algorithm, env, options, seed, hyperparameters and --n-envs come from "
                              "its run.json)")
+    parser.add_argument("--init", default=None, metavar="POLICY",
+                        help="fine-tune: start from the weights (and observation normalisation) of a trained policy "
+                             "of the same algorithm and spaces (a shipped name, a run directory or a model.zip), "
+                             "e.g. on image cameras or another layout (default: random weights)")
+    add_trust_argument(parser)
     parser.add_argument("--checkpoint-every", type=int, default=100_000, metavar="STEPS",
                         help="save checkpoints/model_STEPS.zip every STEPS timesteps (default 100000; 0: never)")
     parser.add_argument("--eval-every", type=int, default=0, metavar="STEPS",
@@ -69,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
                      progress_bar=not args.no_progress, overwrite=args.overwrite, resume=args.resume,
                      checkpoint_every=args.checkpoint_every or None, hyperparams=args.hyperparams,
                      overrides=overrides or None, eval_every=args.eval_every or None,
-                     eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, on_start=_announce)
+                     eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, on_start=_announce,
+                     init=args.init, trusted=args.trust)
     except USER_ERRORS as exc:
         return error("train", exc)
     except KeyboardInterrupt as exc:
