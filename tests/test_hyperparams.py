@@ -232,11 +232,15 @@ def test_fine_tuning_refuses_a_policy_that_does_not_fit(tmp_path, capsys):
         with pytest.raises(error, match=message):
             train(**args)
         assert not bad.exists()
-    # Another environment's observations do not fit the network: refused, and nothing is left behind.
+    # Another environment's observations, or another network, do not fit: refused, and nothing is left behind.
     row = tmp_path / "row.yml"
     row.write_text(USER_FILE.replace(NAV, "fourws/RowTracking-v0"))
-    assert main(["train", "--env", "fourws/RowTracking-v0", "--hyperparams", str(row), "--init", str(source),
-                 "--trust", "--timesteps", "64", "--out", str(bad), "--no-progress"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "does not fit this run's network" in err, err
-    assert not bad.exists()
+    wider = tmp_path / "wider.yml"
+    wider.write_text(USER_FILE.replace("net_arch=[16, 16]", "net_arch=[32, 32]"))
+    for args, message in ((["--env", "fourws/RowTracking-v0", "--hyperparams", str(row)], "observes [25] entries"),
+                          (["--hyperparams", str(wider)], "does not fit this run's network")):
+        assert main(["train", *args, "--init", str(source), "--trust", "--timesteps", "64", "--out", str(bad),
+                     "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, err
+        assert not bad.exists()

@@ -289,7 +289,7 @@ def train(
                       "episodes": check_int("eval_episodes", eval_episodes, low=1),
                       "seed": check_int("eval_seed", eval_seed, low=0, high=2**32 - 1 - eval_episodes)}
     env_kwargs = check_env(env_id, {} if env_kwargs is None else env_kwargs)
-    start = _init_source(init, algo, env_id, hp, trusted) if init is not None else None
+    start = _init_source(init, algo, env_id, env_kwargs, hp, trusted) if init is not None else None
     sb3 = import_extra("stable_baselines3", "rl", "training")
     torch = import_extra("torch", "rl", "training")
     if resume:
@@ -324,7 +324,7 @@ def train(
 _RESUME_MONITOR = "resume.monitor.csv"
 
 
-def _init_source(init: str | Path, algo: str, env_id: str, hp: Any,
+def _init_source(init: str | Path, algo: str, env_id: str, env_kwargs: dict[str, Any], hp: Any,
                  trusted: bool) -> tuple[policies.PolicySource, ObsNormalization | None]:
     """The policy a fine-tuning run starts from, and its observation normalisation; checked before any work.
 
@@ -334,11 +334,18 @@ def _init_source(init: str | Path, algo: str, env_id: str, hp: Any,
     run's timesteps. The reward statistics are not kept with a policy and start anew.
     """
     source = policies.resolve(init, env_id)
-    if source.kind != "sb3":
+    if source.kind != "sb3" or source.path is None:
         raise ConfigError(f"init must be a trained stable-baselines3 policy (a shipped name, a run directory or a "
                           f"model.zip), got {str(init)!r}")
     if source.algo is not None and source.algo != algo:
         raise ConfigError(f"init {str(init)!r} is a {source.algo.upper()} policy: it cannot start a {algo.upper()} run")
+    if env_id in SPECS:
+        spec = SPECS[env_id]
+        size = sum(b.size for b in spec.obs_blocks(spec.make_config(**env_kwargs)))
+        shape = (policies.read_archive_data(source.path).get("observation_space") or {}).get("_shape")
+        if isinstance(shape, list) and shape != [size]:
+            raise ConfigError(f"init {str(init)!r} observes {shape} entries and {env_id} with these options {size}: "
+                              f"it cannot start this run")
     norm = policies.obs_normalization(source, trusted=trusted)
     normalizes = hp.normalize is not None and hp.normalize.get("norm_obs", True)
     if (norm is not None) != bool(normalizes):
