@@ -23,10 +23,14 @@ if [ "$STAGE" != eval ]; then
   done
   # Image fine-tuning: each seed trained on for 200k steps with image cameras, at a constant
   # learning rate of 1e-4 (a third of the rate the runs started with; theirs had decayed to 0).
+  # Then each fine-tuned run trained on for 300k more steps, the same way.
   for seed in $SEEDS; do
     fourws train --env $ENV --init runs/v2-envs64-seed"$seed" --trust --timesteps 200000 --seed "$seed" \
       --set learning_rate=1e-4 --env-kwargs '{"camera_mode": "image"}' --out runs/v2ft-image-seed"$seed"
-    for name in v2-envs64-seed"$seed" v2ft-image-seed"$seed"; do
+    fourws train --env $ENV --init runs/v2ft-image-seed"$seed" --trust --timesteps 300000 --seed "$seed" \
+      --set learning_rate=1e-4 --env-kwargs '{"camera_mode": "image"}' --out runs/v2ft2-image-seed"$seed"
+    fourws eval --env $ENV --policy runs/v2ft2-image-seed"$seed" --trust --seed 50000 --out runs/val-v2/v2ft2-image-seed"$seed"
+    for name in v2-envs64-seed"$seed" v2ft-image-seed"$seed" v2ft2-image-seed"$seed"; do
       fourws eval --env $ENV --policy runs/$name --trust --seed 50000 --camera image --workers 2 \
         --out runs/val-v2/$name-image
     done
@@ -59,9 +63,10 @@ if [ "$STAGE" != train ]; then
     $E --trust --policy runs/$name --out runs/eval-v2/$name-potato_v1-geometric
     $E --trust --policy runs/$name --ablate track_error --out runs/eval-v2/$name-potato_v1-geometric-blind
     $E --trust --policy runs/$name --camera image --out runs/eval-v2/$name-potato_v1-image
-    name=v2ft-image-seed"$seed"
-    for camera in geometric image; do
-      $E --trust --policy runs/$name --camera $camera --out runs/eval-v2/$name-potato_v1-$camera
+    for name in v2ft-image-seed"$seed" v2ft2-image-seed"$seed"; do
+      for camera in geometric image; do
+        $E --trust --policy runs/$name --camera $camera --out runs/eval-v2/$name-potato_v1-$camera
+      done
     done
   done
   # How much the shipped seed (seed 1) reads its track-error input itself (the input alone blinded).

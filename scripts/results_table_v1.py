@@ -31,7 +31,7 @@ from fourws.rl.evaluation import mcnemar_exact
 
 ENV = "fourws/CropRowNav-v1"
 # Row labels of the training runs v1-NAME-seedS (v2-NAME-seedS on CropRowNav-v2) of scripts/reproduce_v1.sh,
-# and of v2ft-image-seedS, the v2 seeds fine-tuned with images (scripts/reproduce_v2.sh).
+# and of v2ft-image-seedS and v2ft2-image-seedS, the v2 seeds fine-tuned with images (scripts/reproduce_v2.sh).
 RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr": "PPO+VecNormalize, linear lr",
               "big": "PPO+VecNormalize, linear lr, 256×256",
               "ent": "PPO+VecNormalize, linear lr, entropy 0.01, 8 robots",
@@ -41,10 +41,11 @@ RUN_LABELS = {"ppo": "PPO", "ppo-norm": "PPO+VecNormalize, constant lr", "linlr"
               "envs64-2m": "PPO+VecNormalize, linear lr, entropy 0.01, 64 robots, 2M steps",
               "td3long": "TD3, 200k steps",
               "residual-envs64": "residual PPO on the PD follower, shipped hyperparameters, 64 robots",
-              "ft-image": "PPO fine-tuned with images (200k steps)"}
+              "ft-image": "PPO fine-tuned with images (200k steps)",
+              "ft2-image": "PPO fine-tuned with images (200k + 300k steps)"}
 # Paired with the PD follower: the shipped hyperparameters' runs, the same with the paper's 8 robots, the
 # residual on the PD follower with them (its run directory holds its last evaluation) and the v2 fine-tuning.
-PAIRED_GROUPS = ("envs64", "ent", "residual-envs64", "ft-image")
+PAIRED_GROUPS = ("envs64", "ent", "residual-envs64", "ft-image", "ft2-image")
 
 
 def _label(policy: str) -> str:
@@ -249,7 +250,17 @@ def main() -> int:
                         help="also draw safe success during training of the PPO runs (v1-GROUP-seedS under --runs) "
                              "into this PNG")
     parser.add_argument("--runs", default="runs", help="where the training runs are (for --curves)")
+    parser.add_argument("--pair", nargs=2, default=None, metavar=("A", "B"),
+                        help="only compare two evaluation directories under root on their common episodes")
     args = parser.parse_args()
+    if args.pair:
+        a, b = (safe_by_seed(Path(args.root) / d) for d in args.pair)
+        if a.keys() != b.keys():
+            parser.error(f"{args.pair[0]} and {args.pair[1]} were not evaluated on the same episodes")
+        only_a, only_b = sum(a[k] and not b[k] for k in a), sum(b[k] and not a[k] for k in a)
+        print(f"{args.pair[0]} alone {only_a}, {args.pair[1]} alone {only_b}, of {len(a)} episodes: "
+              f"exact McNemar p = {mcnemar_exact(only_a, only_b):.2g}")
+        return 0
     summaries = rows(Path(args.root))
     if not summaries:
         parser.error(f"no */summary.json under {args.root}")
