@@ -133,6 +133,11 @@ def safe_by_seed(eval_dir: Path) -> dict[int, bool]:
         return {int(r["seed"]): r["success"] == "True" and int(r["plants_damaged"]) == 0 for r in csv.DictReader(f)}
 
 
+def discordant(a: dict[int, bool], b: dict[int, bool]) -> tuple[int, int]:
+    """The episodes only ``a`` solves safely and those only ``b`` does (both keyed by episode seed)."""
+    return sum(a[k] and not b[k] for k in a), sum(b[k] and not a[k] for k in a)
+
+
 def paired_table(summaries: list[dict]) -> str:
     """Each seed of :data:`PAIRED_GROUPS` against the PD follower on the same episodes, per
     layout and camera: the episodes both, only one or neither solve safely, and the exact McNemar
@@ -151,8 +156,7 @@ def paired_table(summaries: list[dict]) -> str:
         a, b = safe_by_seed(s["dir"]), safe_by_seed(other["dir"])
         if a.keys() != b.keys():
             raise ValueError(f"{s['dir']} and {other['dir']} were not evaluated on the same episodes")
-        only_a = sum(a[k] and not b[k] for k in a)
-        only_b = sum(b[k] and not a[k] for k in a)
+        only_a, only_b = discordant(a, b)
         both = sum(a[k] and b[k] for k in a)
         lines.append(f"| {s['label']} | {s['layout']} | {s['camera']} | {both} | {only_a} | {only_b} "
                      f"| {len(a) - both - only_a - only_b} | {100 * (only_a - only_b) / len(a):+.1f} points "
@@ -251,13 +255,14 @@ def main() -> int:
                              "into this PNG")
     parser.add_argument("--runs", default="runs", help="where the training runs are (for --curves)")
     parser.add_argument("--pair", nargs=2, default=None, metavar=("A", "B"),
-                        help="only compare two evaluation directories under root on their common episodes")
+                        help="only compare two evaluation directories under root, episode by episode (they "
+                             "must have been run on the same episode seeds)")
     args = parser.parse_args()
     if args.pair:
         a, b = (safe_by_seed(Path(args.root) / d) for d in args.pair)
         if a.keys() != b.keys():
             parser.error(f"{args.pair[0]} and {args.pair[1]} were not evaluated on the same episodes")
-        only_a, only_b = sum(a[k] and not b[k] for k in a), sum(b[k] and not a[k] for k in a)
+        only_a, only_b = discordant(a, b)
         print(f"{args.pair[0]} alone {only_a}, {args.pair[1]} alone {only_b}, of {len(a)} episodes: "
               f"exact McNemar p = {mcnemar_exact(only_a, only_b):.2g}")
         return 0

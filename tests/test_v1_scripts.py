@@ -227,3 +227,13 @@ def test_ablated_rows_say_what_was_blinded_and_stay_out_of_the_comparisons(tmp_p
     # The blinded PD follower solves episode 10001, which no unblinded policy does.
     assert rt.solved_by_any(rt.rows(tmp_path)) == ("* potato_v1, geometric: 1 of 2 episodes solved safely by at "
                                                    "least one of 1 policy; by none: 10001")
+
+
+def test_pair_compares_two_evaluations_episode_by_episode(tmp_path, monkeypatch, capsys):
+    rt = _load("results_table_v1")
+    _fake_eval(tmp_path, "a", "/runs/v2-envs64-seed1", [(True, 0), (True, 0), (True, 1), (False, 0)])
+    _fake_eval(tmp_path, "b", "pd", [(True, 0), (False, 0), (True, 0), (True, 0)])
+    monkeypatch.setattr("sys.argv", ["results_table_v1.py", str(tmp_path), "--pair", "a", "b"])
+    assert rt.main() == 0
+    # a alone solves the second episode; b alone the third (a damaged a plant) and the fourth.
+    assert capsys.readouterr().out == "a alone 1, b alone 2, of 4 episodes: exact McNemar p = 1\n"
