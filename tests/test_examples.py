@@ -1,6 +1,5 @@
 """Every example runs headless with ``--quick`` and writes exactly the files it says it writes."""
 
-import importlib.util
 import io
 import os
 import subprocess
@@ -9,6 +8,7 @@ from pathlib import Path
 
 import cv2
 import pytest
+from loading import load_file
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted(p.name for p in (ROOT / "examples").glob("*.py"))
@@ -59,9 +59,7 @@ class _Terminal(io.StringIO):
 
 @pytest.mark.parametrize("quiet", [False, True])
 def test_localisation_example_shows_progress_on_a_terminal_unless_quiet(monkeypatch, quiet):
-    spec = importlib.util.spec_from_file_location("localisation_error", ROOT / "examples" / "localisation_error.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_file(ROOT / "examples" / "localisation_error.py")
     err = _Terminal()
     monkeypatch.setattr(sys, "stderr", err)
     result = module.measure(2, 10_000, anchoring=False, gain=(0.3, 0.1), quiet=quiet, label="dead reckoning")

@@ -1,8 +1,6 @@
 """examples/sim_to_real.py: the statistics are sane, v1 frames differ from v0 where v1 randomises, main runs."""
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import cv2
@@ -10,12 +8,10 @@ import numpy as np
 import pytest
 
 from fourws.perception.crbd import GroundTruth
+from loading import load_file
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("sim_to_real", ROOT / "examples" / "sim_to_real.py")
-s2r = importlib.util.module_from_spec(_spec)
-sys.modules["sim_to_real"] = s2r
-_spec.loader.exec_module(s2r)
+s2r = load_file(ROOT / "examples" / "sim_to_real.py")
 
 
 def _crbd_root():

@@ -6,16 +6,14 @@ recipe); the environments must still produce them. The tolerance admits float32 
 CPUs, not a change of behaviour.
 """
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from loading import load_file
 
 DATA = Path(__file__).parent / "data"
-_spec = importlib.util.spec_from_file_location("make_v0_reference", DATA / "make_v0_reference.py")
-_recipe = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_recipe)
+_recipe = load_file(DATA / "make_v0_reference.py")
 trajectory = _recipe.trajectory
 REFERENCE = np.load(DATA / "v0_reference.npz")
 

@@ -1,24 +1,19 @@
 """scripts/v1_failure_analysis.py and scripts/v1_learning_experiments.py run and agree with the evaluation."""
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fourws.rl.evaluation import evaluate, make_policy
+from loading import load_file
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_file(ROOT / "scripts" / f"{name}.py")
 
 
 def test_failure_analysis_counts_the_episodes_the_evaluation_counts(tmp_path, capsys):

@@ -3,9 +3,7 @@ and gated re-anchoring."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 from statistics import NormalDist
 
@@ -20,6 +18,7 @@ from fourws.perception.detector import DetectorConfig
 from fourws.perception.sensors import IMAGE_MATCHED_NOISE, CameraNoise, GeometricCameras
 from fourws.sim.field import load_layout, sample_field
 from fourws.sim.validation import ConfigError
+from loading import load_file
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -37,12 +36,7 @@ def sensors(noise: CameraNoise, pose: np.ndarray, field) -> tuple:
 
 def _example(name: str):
     """The module of ``examples/NAME.py``."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    # Registered first: dataclasses look their module up while the class is made.
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_file(ROOT / "examples" / f"{name}.py")
 
 
 def binomial_ok(observed: float, p: float, n: int) -> bool:
