@@ -254,3 +254,23 @@ def test_mcnemar_exact_is_the_chance_of_a_split_as_uneven_under_fair_coins():
     for bad in ((-1, 3), (2.5, 1)):
         with pytest.raises(ValueError, match="only_a"):
             mcnemar_exact(*bad)
+
+
+def test_camera_defaults_to_the_runs_then_geometric(tmp_path):
+    # A run trained with image cameras is evaluated with them unless --camera says otherwise;
+    # --env-kwargs can choose them too, and the summary records the cameras actually used.
+    from fourws.rl.policies import shipped_policy_path
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.zip").write_bytes(shipped_policy_path("ppo_croprownav").read_bytes())
+    (run / "run.json").write_text(json.dumps({"algo": "ppo", "env_id": "fourws/CropRowNav-v0",
+                                              "env_kwargs": {"camera_mode": "image"}}))
+    cases = [([str(run)], "image"), ([str(run), "--camera", "geometric"], "geometric"),
+             (["pd"], "geometric"), (["pd", "--env-kwargs", '{"camera_mode": "image"}'], "image")]
+    for k, (argv, camera) in enumerate(cases):
+        out = tmp_path / f"e{k}"
+        assert main(["eval", "--env", "fourws/CropRowNav-v0", "--policy", *argv, "--episodes", "1",
+                     "--out", str(out), "--quiet"]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["camera"] == camera, argv

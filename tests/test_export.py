@@ -411,3 +411,10 @@ def test_unknown_environments_get_one_block():
     layout = observation_layout("CartPole-v1", obs_dim=4)
     assert [(b["name"], b["offset"], b["size"]) for b in layout] == [("obs", 0, 4)]
     assert sum(b["size"] for b in observation_layout("fourws/CropRowNav-v0", {"action_history": 5})) == 27
+
+
+def test_default_is_the_shipped_policy_of_the_environment(tmp_path):
+    # "default" names the environment's shipped policy, as in eval and demo, not always v0's.
+    result = export_policy("default", tmp_path / "rt.onnx", env_id="fourws/RowTracking-v0")
+    assert result.metadata["source"]["sha256"] == _sha256(shipped_policy_path("ppo_rowtracking"))
+    assert result.metadata["env"]["id"] == "fourws/RowTracking-v0"

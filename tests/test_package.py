@@ -106,7 +106,7 @@ def test_subcommand_help_shows_the_defaults(capsys):
         main(["eval", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--episodes EPISODES episodes (the paper evaluates 420) (default: 420)" in text
-    assert "(default: geometric)" in text
+    assert "(default: the run's, else geometric)" in text
     assert "(default: out/eval)" in text
 
 

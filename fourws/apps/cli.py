@@ -3,9 +3,8 @@
 Each subcommand is a module of :mod:`fourws.apps.commands` with ``add_arguments(parser)``
 and ``run(args) -> int``. Only the module of the subcommand being run is imported, and
 its arguments are added only then: ``fourws --help`` imports no command module at all,
-and ``fourws eval --help`` only :mod:`fourws.apps.commands.eval`, whose options need no
-library module beyond :mod:`fourws.envs.config`. The library (torch, stable-baselines3,
-Ray, onnx) is imported inside ``run``.
+and ``fourws eval --help`` only :mod:`fourws.apps.commands.eval` and the core modules it
+imports. The heavy libraries (torch, stable-baselines3, Ray, onnx) are imported inside ``run``.
 """
 
 from __future__ import annotations

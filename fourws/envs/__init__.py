@@ -2,9 +2,10 @@
 
 Each environment is described once, by its :class:`fourws.envs.spec.EnvSpec` in
 :data:`fourws.envs.spec.SPECS`: ``fourws/CropRowNav-v0`` (the paper's multi-row
-navigation, :mod:`fourws.envs.nav`) and ``fourws/RowTracking-v0`` (the paper's single
-curved row, :mod:`fourws.envs.row_tracking`), each with a single and a native vector
-entry point.
+navigation, :mod:`fourws.envs.nav`) with its field-condition versions ``-v1`` and
+``-v2``, and ``fourws/RowTracking-v0`` (the paper's single curved row,
+:mod:`fourws.envs.row_tracking`) with ``-v1``, each with a single and a native vector
+entry point (docs/environments.md, version history).
 
 Gymnasium 1.x has no plugin mechanism (the ``gymnasium.envs`` entry-point group of gym
 0.26 and Gymnasium 0.x was removed in 1.0): an id is known once the module that

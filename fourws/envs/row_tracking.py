@@ -2,6 +2,8 @@
 
 :class:`RowTrackingTask` is the task, batched over N robots; :class:`RowTrackingEnv`
 (one robot) and :class:`RowTrackingVectorEnv` (N robots) serve it through Gymnasium.
+``fourws/RowTracking-v1`` (:class:`RowTrackingV1Task` and its two envs) is the same
+task under field conditions (:class:`fourws.envs.config.RowTrackingV1Config`).
 """
 
 from __future__ import annotations

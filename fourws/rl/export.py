@@ -289,7 +289,8 @@ def export_policy(
     """Export the policy network of a saved model to ``out`` (.onnx) and ``out`` .json.
 
     Args:
-        policy: ``"default"``, a shipped policy name, a ``model.zip`` or a run directory.
+        policy: ``"default"`` (the shipped policy of ``env_id``, else of
+            ``fourws/CropRowNav-v0``), a shipped policy name, a ``model.zip`` or a run directory.
         out: the ONNX file to write; must end in ``.onnx``; the JSON goes beside it.
         algo: one of :data:`fourws.rl.training.ALGOS`; default from run.json, else
             detected from the model file.
@@ -319,7 +320,7 @@ def export_policy(
         raise ValueError(f"the output must be an .onnx file, got {out}")
     if not isinstance(opset, int) or not 18 <= opset <= 23:
         raise ValueError(f"opset must be an int in 18..23, got {opset!r}")
-    source = policies.resolve(policy)
+    source = policies.resolve(policy, env_id or "fourws/CropRowNav-v0")
     if source.kind != "sb3" or source.path is None:
         raise ConfigError(f"{policy!r} is not a stable-baselines3 model: POLICY is 'default', a shipped policy name "
                           f"{policies.shipped_names()}, a model.zip or a run directory")

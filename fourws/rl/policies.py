@@ -10,10 +10,10 @@ A policy *spec* is one of
 * a stable-baselines3 ``model.zip`` (its algorithm read from ``run.json`` beside it, else
   detected from the archive);
 * an exported ``.onnx`` (run with onnxruntime, :class:`fourws.rl.onnx_policy.OnnxPolicy`);
-* ``"pd"`` (:class:`fourws.rl.controllers.WaypointPD`), ``"heuristic"`` (:class:`SignHeuristic`)
-  or ``"random"`` (uniform actions, seeded), for ``CropRowNav-v0``; ``"p"`` (proportional
-  steering on the image offset) for ``RowTracking-v0``: the baselines an environment
-  accepts are its spec's :attr:`fourws.envs.spec.EnvSpec.baselines`.
+* ``"pd"`` (:class:`fourws.rl.controllers.WaypointPD`) or ``"heuristic"`` (:class:`SignHeuristic`)
+  for every ``CropRowNav`` version, ``"p"`` (proportional steering on the image offset)
+  for every ``RowTracking`` version, ``"random"`` (uniform actions, seeded) for all: the
+  baselines an environment accepts are its spec's :attr:`fourws.envs.spec.EnvSpec.baselines`.
 
 :func:`resolve` turns a spec into a :class:`PolicySource`: the file, the run's
 ``run.json`` (so evaluation builds the environment the run was trained on: its env id and

@@ -3,9 +3,8 @@
 Every module has
 
 * ``add_arguments(parser)``: the subcommand's options. Its module-level imports are
-  light (argparse, :mod:`fourws.envs.config`, :mod:`fourws.rl.constants`), so that
-  ``fourws COMMAND --help`` starts fast and never loads torch, stable-baselines3, Ray or
-  onnx;
+  fourws's core modules at most (:mod:`fourws.envs`, :mod:`fourws.rl.constants`, ...), so
+  that ``fourws COMMAND --help`` never loads torch, stable-baselines3, Ray or onnx;
 * ``run(args) -> int``: imports the library function that does the work, runs it,
   prints its results and returns the exit status. Errors the library raises for bad
   input (ValueError, OSError, ImportError for a missing extra) become one line

@@ -30,9 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(CropRowNav), 'p' (RowTracking)")
     parser.add_argument("--episodes", type=int, default=420, help="episodes (the paper evaluates 420)")
     parser.add_argument("--seed", type=int, default=10_000, help="seed of the first episode (training uses < 10000)")
-    parser.add_argument("--layout", default=None, help="field layout (default: the run's, else potato)")
-    parser.add_argument("--camera", choices=CAMERA_MODES, default="geometric",
-                        help="cameras: exact geometry, or rendered images and the detector")
+    parser.add_argument("--layout", default=None,
+                        help="field layout (default: the run's, else the environment's default)")
+    parser.add_argument("--camera", choices=CAMERA_MODES, default=None,
+                        help="cameras: exact geometry, or rendered images and the detector "
+                             "(default: the run's, else geometric)")
     parser.add_argument("--env-kwargs", default=None,
                         help="environment options as JSON, over those the run was trained with (its run.json)")
     parser.add_argument("--out", default="out/eval",
@@ -112,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
         # The run's own options, then --env-kwargs, then the explicit flags; a run's options
         # are for its own environment's config, so they are not carried over to another one.
         own = source.env_kwargs if trained_on in (None, env_id) else {}
-        env_kwargs: dict[str, Any] = {**own, **(parse_env_kwargs(args.env_kwargs) or {}), "camera_mode": args.camera}
+        env_kwargs: dict[str, Any] = {"camera_mode": "geometric", **own, **(parse_env_kwargs(args.env_kwargs) or {})}
+        if args.camera is not None:
+            env_kwargs["camera_mode"] = args.camera
         if args.layout:
             env_kwargs["layout"] = args.layout
         config = get_spec(env_id).make_config(**env_kwargs)  # a bad layout or option fails here, before any work
@@ -143,17 +147,17 @@ def run(args: argparse.Namespace) -> int:
             written = _write_videos(args, source, config, env_id, env_kwargs, video, ablate)
     except USER_ERRORS as exc:  # LayoutError and ConfigError are ValueErrors, FileNotFoundError an OSError
         return error("eval", exc)
-    layout = str(config.layout)
-    title = f"Results: policy={args.policy} env={env_id} layout={layout} camera={args.camera} seed={args.seed}"
+    layout, camera = str(config.layout), config.camera_mode
+    title = f"Results: policy={args.policy} env={env_id} layout={layout} camera={camera} seed={args.seed}"
     scope = args.ablate_scope if ablate else None
     if ablate:
         title += f" ablate={','.join(ablate)} ({scope})"
     print(format_table(result.summary, title))
-    metadata: dict[str, Any] = dict(env=env_id, policy=args.policy, camera=args.camera, seed=args.seed,
+    metadata: dict[str, Any] = dict(env=env_id, policy=args.policy, camera=camera, seed=args.seed,
                                     ablate=ablate, ablate_scope=scope, layout=layout)
     result.summary.update(policy=args.policy, env=env_id, env_kwargs={k: str(v) if isinstance(v, Path) else v  # type: ignore[call-overload]
                                                                       for k, v in env_kwargs.items()},
-                          layout=layout, camera=args.camera, seed=args.seed, ablate=ablate, ablate_scope=scope)
+                          layout=layout, camera=camera, seed=args.seed, ablate=ablate, ablate_scope=scope)
     try:
         result.to_json(out / "results.json")
         result.to_csv(out / "episodes.csv")

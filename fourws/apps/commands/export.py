@@ -13,7 +13,7 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``fourws export``."""
     parser.add_argument("policy", metavar="POLICY",
-                        help="'default' (shipped PPO), a shipped policy name, a model.zip or a run directory")
+                        help="'default' (the shipped PPO of --env, else of CropRowNav-v0), a shipped policy name, a model.zip or a run directory")
     parser.add_argument("--onnx", required=True, metavar="OUT.onnx", help="ONNX file to write (OUT.json beside it)")
     parser.add_argument("--algo", choices=ALGOS, default=None, help="default: from run.json, else detected")
     parser.add_argument("--vecnormalize", default=None, metavar="PATH",
