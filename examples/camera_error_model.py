@@ -10,14 +10,16 @@ without errors). Compared frame by frame, per camera:
 
 The offsets are then fitted by the model of :class:`fourws.perception.sensors.CameraNoise`:
 a Gaussian core of ``offset_std`` px, and a fraction ``outlier`` of detections anywhere
-in the crop (weighted least squares on the fractions of offsets beyond 3-100 px). Printed: the
-measured rates and fractions, and the fitted ``CameraNoise`` beside the one CropRowNav-v2
-uses (:data:`fourws.perception.sensors.IMAGE_MATCHED_NOISE`).
+in the crop (weighted least squares on the fractions of offsets beyond 3-100 px). How the
+errors follow one another at a camera's consecutive steps (:func:`runs`) gives
+``persistence``. Printed: the measured rates, fractions and runs, and the fitted
+``CameraNoise`` beside the ones CropRowNav-v2 and v3 use
+(:data:`fourws.perception.sensors.IMAGE_MATCHED_NOISE`, ``IMAGE_MATCHED_RUNS``).
 
     python examples/camera_error_model.py [--episodes 100] [--seed 60000] [--sensor image] [--quick]
 
-``--sensor v2`` measures CropRowNav-v2's geometric cameras instead: the fit should give
-back the model they draw from. Seeds from 60000 keep the calibration apart from the
+``--sensor v2`` (``v3``) measures CropRowNav-v2's (v3's) geometric cameras instead: the fit
+should give back the model they draw from (for v3, its overall rates, which are v2's). Seeds from 60000 keep the calibration apart from the
 test (10000+) and validation (50000+) episodes.
 """
 
@@ -31,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 import fourws  # noqa: F401
-from fourws.perception.sensors import IMAGE_MATCHED_NOISE, CameraNoise, GeometricCameras, make_cameras
+from fourws.perception.sensors import IMAGE_MATCHED_NOISE, IMAGE_MATCHED_RUNS, CameraNoise, GeometricCameras, make_cameras
 from fourws.rl.controllers import WaypointPD
 
 #: Offsets (px) whose exceedance fractions the fit matches.
@@ -52,15 +54,20 @@ class Frames:
     width: float
 
 
+#: The geometric cameras' error models, by the environment that uses them.
+MODELS = {"v2": IMAGE_MATCHED_NOISE, "v3": IMAGE_MATCHED_RUNS}
+
+
 def measure(episodes: int, seed: int, sensor: str = "image") -> Frames:
     """The frames of ``episodes`` PD episodes of CropRowNav-v1 from ``seed``, seen by ``sensor``
-    (``"image"``: the image pipeline; ``"v2"``: the geometric cameras with CropRowNav-v2's errors)."""
+    (``"image"``: the image pipeline; ``"v2"``, ``"v3"``: the geometric cameras with
+    CropRowNav-v2's or v3's errors, :data:`MODELS`)."""
     env = gym.make("fourws/CropRowNav-v1").unwrapped
     task = env.task
     cams, det = task.cameras.cameras, task.detector
     exact = GeometricCameras(cams, det, 1, lines=True)
     probe = (make_cameras("image", cams, det, 1, photometric=True) if sensor == "image"
-             else make_cameras("geometric", cams, det, 1, noise=IMAGE_MATCHED_NOISE))
+             else make_cameras("geometric", cams, det, 1, noise=MODELS[sensor]))
     pd = WaypointPD(env.config)
     out: list[tuple[np.ndarray, ...]] = []
     for k in range(episodes):
@@ -86,14 +93,55 @@ def exceedance(frames: Frames) -> np.ndarray:
     return (offset[:, None] > THRESHOLDS).mean(axis=0)
 
 
-def persistence(frames: Frames, threshold: float = 15.0) -> tuple[float, float]:
-    """How often an offset beyond ``threshold`` px follows one at the same camera's previous
-    step, and how often it occurs at all (of the frames in which both see the row)."""
-    both = frames.visible & frames.detected
-    far = both & (np.abs(np.nan_to_num(frames.centre_u - frames.true_u)) > threshold)
+@dataclass(frozen=True)
+class Runs:
+    """How errors follow one another at the same camera's consecutive steps: the chance of
+    each kind of error after an error of that kind and after a correct reading.
+
+    A *gross* reading is a detection more than ``threshold`` px off the true row, or a
+    row reported where none is visible; a *miss* is a visible row not detected."""
+
+    gross: float
+    gross_after_gross: float
+    gross_after_clean: float
+    miss_after_miss: float
+    miss_after_clean: float
+    #: Median change of the column between consecutive gross readings, px.
+    gross_shift: float
+    #: 10th and 90th percentiles of the episodes' shares of gross readings.
+    episode_spread: tuple[float, float]
+
+    @property
+    def persistence(self) -> float:
+        """``CameraNoise.persistence`` from the gross readings: after one, the chance of
+        another is ``rho + (1 - rho) q``, ``q`` the chance after a correct reading."""
+        q = self.gross_after_clean
+        return (self.gross_after_gross - q) / (1.0 - q)
+
+
+def _rate(events: np.ndarray) -> float:
+    """The fraction of ``events`` that are True (NaN for none, as in a two-episode run)."""
+    return float(events.mean()) if events.size else math.nan
+
+
+def runs(frames: Frames, threshold: float = 15.0) -> Runs:
+    """The :class:`Runs` of ``frames``."""
+    far = frames.visible & frames.detected & (np.abs(np.nan_to_num(frames.centre_u - frames.true_u)) > threshold)
+    gross = far | (~frames.visible & frames.detected)
+    miss = frames.visible & ~frames.detected
     # Frame j and frame j + 2 are the same camera at consecutive steps of one episode.
-    pair = both[2:] & far[:-2] & (frames.episode[2:] == frames.episode[:-2])
-    return float(far[2:][pair].mean()), float(far[both].mean())
+    same = frames.episode[2:] == frames.episode[:-2]
+    clean = same & ~gross[:-2] & ~miss[:-2]
+    visible = frames.visible[2:]
+    pairs = same & gross[:-2] & gross[2:]
+    shift = np.abs(frames.centre_u[2:][pairs] - frames.centre_u[:-2][pairs])
+    episode = frames.episode.astype(np.int64)
+    share = np.bincount(episode, weights=gross) / np.maximum(np.bincount(episode), 1)
+    return Runs(gross=_rate(gross), gross_after_gross=_rate(gross[2:][same & gross[:-2]]),
+                gross_after_clean=_rate(gross[2:][clean]), miss_after_miss=_rate(miss[2:][same & miss[:-2] & visible]),
+                miss_after_clean=_rate(miss[2:][clean & visible]),
+                gross_shift=float(np.median(shift)) if shift.size else math.nan,
+                episode_spread=(float(np.percentile(share, 10)), float(np.percentile(share, 90))))
 
 
 def model_exceedance(offset_std: float, outlier: float, true_u: np.ndarray, width: float) -> np.ndarray:
@@ -124,8 +172,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=60_000)
-    parser.add_argument("--sensor", choices=("image", "v2"), default="image",
-                        help="the image pipeline, or CropRowNav-v2's geometric cameras")
+    parser.add_argument("--sensor", choices=("image", *MODELS), default="image",
+                        help="the image pipeline, or CropRowNav-v2's or v3's geometric cameras")
     parser.add_argument("--quick", action="store_true", help="2 episodes (for the tests)")
     args = parser.parse_args()
     episodes = 2 if args.quick else args.episodes
@@ -135,10 +183,17 @@ def main() -> None:
     print(f"missed rows {np.mean(~frames.detected[frames.visible]):.1%}, "
           f"false detections {np.mean(frames.detected[~frames.visible]):.1%}")
     print("offsets beyond " + ", ".join(f"{t:g} px {f:.1%}" for t, f in zip(THRESHOLDS, exceedance(frames))))
-    after, overall = persistence(frames)
-    print(f"an offset beyond 15 px follows one at the previous step {after:.0%} of the time ({overall:.0%} overall)")
+    r = runs(frames)
+    print(f"gross readings (beyond 15 px, or a row where none is visible) {r.gross:.1%}: "
+          f"{r.gross_after_gross:.1%} after one, {r.gross_after_clean:.1%} after a correct reading "
+          f"(persistence {r.persistence:.2f}); missed rows {r.miss_after_miss:.1%} after a miss, "
+          f"{r.miss_after_clean:.1%} after a correct reading")
+    print(f"consecutive gross readings' columns {r.gross_shift:.1f} px apart (median; two independent uniform "
+          f"columns: {frames.width * (1 - 2 ** -0.5):.0f} px); an episode's share of gross readings "
+          f"{r.episode_spread[0]:.1%}-{r.episode_spread[1]:.1%} (10th-90th percentile)")
     print(f"fitted   {fit(frames)}")
     print(f"v2 uses  {IMAGE_MATCHED_NOISE}")
+    print(f"v3 uses  {IMAGE_MATCHED_RUNS}")
 
 
 if __name__ == "__main__":

@@ -57,9 +57,10 @@ def test_the_v1_section_is_the_v0_one_with_vecnormalize_a_decayed_rate_an_entrop
     # The paper's 8 robots with rl-zoo's meaning of n_envs: 256 steps each, 2048 per update.
     eight = hpf.resolve("ppo", "fourws/CropRowNav-v1", overrides={"n_envs": 8})
     assert eight.n_envs == 8 and eight.kwargs["n_steps"] == 256
-    # v2 changes only the cameras' errors, so it trains with v1's hyperparameters.
-    v2 = hpf.resolve("ppo", "fourws/CropRowNav-v2")
-    assert v2.to_json() == v1.to_json() and (v2.n_envs, v2.n_timesteps, v2.normalize) == (64, 1_000_000, v1.normalize)
+    # v2 and v3 change only the cameras' errors, so they train with v1's hyperparameters.
+    for later in ("fourws/CropRowNav-v2", "fourws/CropRowNav-v3"):
+        hp = hpf.resolve("ppo", later)
+        assert hp.to_json() == v1.to_json() and (hp.n_envs, hp.n_timesteps, hp.normalize) == (64, 1_000_000, v1.normalize)
 
 
 def test_the_announced_training_time_scales_ppo_rollouts_with_the_robots():

@@ -68,6 +68,7 @@ def test_other_algorithms_train_briefly(tmp_path):
 
 
 @pytest.mark.parametrize("env_id", ["fourws/CropRowNav-v0", "fourws/CropRowNav-v1", "fourws/CropRowNav-v2",
+                                    "fourws/CropRowNav-v3",
                                     "fourws/RowTracking-v1"])
 def test_shipped_policy_reaches_documented_success(env_id):
     # docs/results.md documents each shipped policy's success on its evaluation protocol

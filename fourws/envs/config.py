@@ -14,12 +14,12 @@ from dataclasses import dataclass, field, fields
 from typing import Any, cast
 
 from fourws.perception.camera import CameraConfig, default_cameras
-from fourws.perception.sensors import IMAGE_MATCHED_NOISE, CameraNoise
+from fourws.perception.sensors import IMAGE_MATCHED_NOISE, IMAGE_MATCHED_RUNS, CameraNoise
 from fourws.sim.conditions import ActuatorModel, Conditions, OdometryModel, SlipModel
 from fourws.sim.robot import RobotConfig
 from fourws.sim.validation import ConfigError, check_bool, check_choice, check_int, check_real
 
-__all__ = ["CAMERA_MODES", "MAX_PX_PER_M", "NavConfig", "NavV1Config", "NavV2Config", "RewardWeights",
+__all__ = ["CAMERA_MODES", "MAX_PX_PER_M", "NavConfig", "NavV1Config", "NavV2Config", "NavV3Config", "RewardWeights",
            "RowTrackingConfig", "RowTrackingV1Config", "make_config"]
 
 CAMERA_MODES = ("geometric", "image")
@@ -270,6 +270,19 @@ class NavV2Config(NavV1Config):
     # docs/conditions.md): an estimate that drifted as far as dead reckoning does is still
     # re-anchored, and most gross readings, up to half a row spacing off, are not.
     anchor_gate: float | None = 0.2
+
+
+@dataclass(frozen=True)
+class NavV3Config(NavV2Config):
+    """Options of ``fourws/CropRowNav-v3``: :class:`NavV2Config` whose camera errors come in
+    runs, as the image detector's do (:data:`fourws.perception.sensors.IMAGE_MATCHED_RUNS`).
+
+    The errors' overall rates are v2's; what changes is that a camera repeats its previous
+    error with probability 0.5 (a gross reading at the same column, a missed row missed
+    again), so a wrong reading is no longer an isolated step a policy can learn to skip.
+    """
+
+    camera_noise: CameraNoise | None = field(default_factory=lambda: IMAGE_MATCHED_RUNS)
 
 
 @dataclass(frozen=True)

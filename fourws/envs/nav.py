@@ -1,11 +1,12 @@
 """``fourws/CropRowNav-v0`` (the paper's navigation of a 4WIS4WID robot through crop rows),
 ``fourws/CropRowNav-v1`` (the same under field conditions, where crops matter) and
 ``fourws/CropRowNav-v2`` (v1 with geometric cameras that err as the image pipeline does, and
-gated re-anchoring).
+gated re-anchoring) and ``fourws/CropRowNav-v3`` (v2 whose camera errors come in runs, as
+the detector's do).
 
 :class:`NavTask` is the task, batched over N robots; :class:`CropRowNavEnv` (one robot)
-and :class:`CropRowNavVectorEnv` (N robots) serve it through Gymnasium, and the V1 (V2)
-classes serve it with :class:`fourws.envs.config.NavV1Config`'s (``NavV2Config``'s) defaults: every
+and :class:`CropRowNavVectorEnv` (N robots) serve it through Gymnasium, and the V1 (V2, V3)
+classes serve it with :class:`fourws.envs.config.NavV1Config`'s (``NavV2Config``'s, ``NavV3Config``'s) defaults: every
 difference between the versions is an option of the config. Episodes are drawn per
 robot by :func:`sample_episode` from that robot's own generator.
 
@@ -24,7 +25,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from fourws.envs.config import NavConfig, NavV1Config, NavV2Config
+from fourws.envs.config import NavConfig, NavV1Config, NavV2Config, NavV3Config
 from fourws.envs.task import ObsBlock, Task, TaskEnv, TaskVectorEnv
 from fourws.perception.detector import DetectorConfig
 from fourws.perception.sensors import CameraReadings, RowAnchors, make_cameras
@@ -36,8 +37,9 @@ from fourws.sim.planning import LaneGrid, Route, advance_waypoints, manhattan_di
 from fourws.sim.robot import wheel_contact_points
 from fourws.sim.world import World
 
-__all__ = ["CropRowNavEnv", "CropRowNavV1Env", "CropRowNavV1VectorEnv", "CropRowNavV2Env", "CropRowNavV2VectorEnv",
-           "CropRowNavVectorEnv", "Episode", "NavTask", "NavV1Task", "NavV2Task", "max_wheel_speed", "sample_episode",
+__all__ = ["CropRowNavEnv", "CropRowNavV1Env", "CropRowNavV1VectorEnv", "CropRowNavV2Env", "CropRowNavV2VectorEnv", "CropRowNavV3Env",
+           "CropRowNavV3VectorEnv",
+           "CropRowNavVectorEnv", "Episode", "NavTask", "NavV1Task", "NavV2Task", "NavV3Task", "max_wheel_speed", "sample_episode",
            "steering_rule"]
 
 #: Observations are positions divided by this (m) and clipped to [-1, 1].
@@ -628,3 +630,26 @@ class CropRowNavV2VectorEnv(TaskVectorEnv):
     """N ``CropRowNav-v2`` robots in one batch (see :class:`fourws.envs.task.TaskVectorEnv`)."""
 
     task_cls = NavV2Task
+
+
+class NavV3Task(NavTask):
+    """The ``CropRowNav-v3`` task: :class:`NavTask` with :class:`fourws.envs.config.NavV3Config`."""
+
+    config_cls = NavV3Config
+
+
+class CropRowNavV3Env(TaskEnv):
+    """``fourws/CropRowNav-v2`` whose camera errors come in runs (``fourws/CropRowNav-v3``).
+
+    :class:`fourws.envs.config.NavV3Config`: the errors of v2 at v2's overall rates, but a
+    camera repeats its previous error with probability 0.5, as the image detector was
+    measured to (docs/environments.md, version history).
+    """
+
+    task_cls = NavV3Task
+
+
+class CropRowNavV3VectorEnv(TaskVectorEnv):
+    """N ``CropRowNav-v3`` robots in one batch (see :class:`fourws.envs.task.TaskVectorEnv`)."""
+
+    task_cls = NavV3Task

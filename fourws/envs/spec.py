@@ -116,6 +116,16 @@ SPECS: dict[str, EnvSpec] = {
             baselines=("pd", "heuristic", "random"),
         ),
         EnvSpec(
+            id="fourws/CropRowNav-v3",
+            task="fourws.envs.nav:NavV3Task",
+            entry_point="fourws.envs.nav:CropRowNavV3Env",
+            vector_entry_point="fourws.envs.nav:CropRowNavV3VectorEnv",
+            summary="v2 whose camera errors come in runs, as the detector's do",
+            max_episode_steps=500,
+            default_policy="ppo_croprownav_v3",
+            baselines=("pd", "heuristic", "random"),
+        ),
+        EnvSpec(
             id="fourws/RowTracking-v0",
             task="fourws.envs.row_tracking:RowTrackingTask",
             entry_point="fourws.envs.row_tracking:RowTrackingEnv",

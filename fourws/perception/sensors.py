@@ -42,7 +42,7 @@ from fourws.sim.conditions import ConditionState, NoiseStreams
 from fourws.sim.field import Field, TopDown, render_topdown
 from fourws.sim.validation import ConfigError, check_real
 
-__all__ = ["IMAGE_MATCHED_NOISE", "CameraNoise", "CameraReadings", "GeometricCameras", "ImageCameras", "RowAnchors",
+__all__ = ["IMAGE_MATCHED_NOISE", "IMAGE_MATCHED_RUNS", "CameraNoise", "CameraReadings", "GeometricCameras", "ImageCameras", "RowAnchors",
            "make_cameras"]
 
 
@@ -78,26 +78,34 @@ class CameraNoise:
     With probability ``outlier`` a detected row's centre is instead a column drawn
     uniformly over the crop (the detector took a weed patch or the neighbouring row),
     and where the geometry sees no row the detector reports one with probability
-    ``false_detection``, its centre uniform over the crop too. Noise comes from each
-    robot's sensor stream (``set_field``'s ``rng``).
+    ``false_detection``, its centre uniform over the crop too. The detector's errors come
+    in runs (it keeps a wrong line for a few frames): with probability ``persistence`` a
+    camera whose previous reading was wrong repeats that error, a missed row staying
+    missed and a gross reading staying at its column (with the core noise), whatever
+    the geometry sees now; ``dropout``, ``outlier`` and ``false_detection`` are then the
+    rates at which errors start. Noise comes from each robot's sensor stream
+    (``set_field``'s ``rng``).
 
     Attributes:
         dropout: probability of missing a visible row, in [0, 1).
         offset_std: standard deviation of the detected centre column, px of the crop.
         outlier: probability that a detection's centre is anywhere in the crop, in [0, 1].
         false_detection: probability of a detection where no row is visible, in [0, 1).
+        persistence: probability that a camera repeats its previous step's error, in [0, 1).
     """
 
     dropout: float = 0.1
     offset_std: float = 5.0
     outlier: float = 0.0
     false_detection: float = 0.0
+    persistence: float = 0.0
 
     def __post_init__(self) -> None:
         check_real("CameraNoise.dropout", self.dropout, low=0.0, high=1.0, high_open=True)
         check_real("CameraNoise.offset_std", self.offset_std, low=0.0)
         check_real("CameraNoise.outlier", self.outlier, low=0.0, high=1.0)
         check_real("CameraNoise.false_detection", self.false_detection, low=0.0, high=1.0, high_open=True)
+        check_real("CameraNoise.persistence", self.persistence, low=0.0, high=1.0, high_open=True)
 
     @property
     def gross(self) -> bool:
@@ -112,6 +120,13 @@ class CameraNoise:
 # detection offsets of a 3.3 px core with 13 % anywhere in the crop. These values were
 # rounded from a first measurement of the same episodes before any v2 training, and kept.
 IMAGE_MATCHED_NOISE = CameraNoise(dropout=0.025, offset_std=3.0, outlier=0.14, false_detection=0.09)
+
+# The same errors in runs, as the detector makes them (CropRowNav-v3): on the same frames a
+# gross reading (beyond 15 px, or a row where none is visible) follows another 53 % of the
+# time and a correct reading 5.5 %, which makes persistence 0.5; the rates at which
+# errors start were then chosen so that the errors' overall rates stay
+# IMAGE_MATCHED_NOISE's (its fit gives it back: docs/conditions.md). Fixed before any v3 training.
+IMAGE_MATCHED_RUNS = CameraNoise(dropout=0.014, offset_std=3.0, outlier=0.075, false_detection=0.05, persistence=0.5)
 
 
 def _checked_cameras(cameras: tuple[CameraConfig, ...], detector: DetectorConfig) -> tuple[CameraConfig, ...]:
@@ -145,13 +160,19 @@ class GeometricCameras:
         # Noise moves the row centre, from which the error is recomputed.
         self.lines = lines or noise is not None
         if noise is not None:
-            # Gross errors take two more numbers per camera (an event and a column); without
-            # them the streams stay two wide, so models without gross errors read the
-            # numbers they always read.
-            width = (4 if noise.gross else 2) * len(self.cameras)
+            # Gross errors take two more numbers per camera (an event and a column), and
+            # persistence one more (whether an error repeats); models without them read
+            # the numbers they always read.
+            width = (2 + 2 * noise.gross + (noise.persistence > 0)) * len(self.cameras)
             self._noise = NoiseStreams(n, width, "camera noise (set_field(..., rng=Generator))")
             self._dropout_z = _below(noise.dropout)
             self._outlier_z, self._false_z = _below(noise.outlier), _below(noise.false_detection)
+            self._repeat_z = _below(noise.persistence)
+            # Each camera's previous error (persistence): a missed row, or a gross reading
+            # at column _last_u.
+            self._last_miss = np.zeros((n, len(self.cameras)), dtype=bool)
+            self._last_wild = np.zeros((n, len(self.cameras)), dtype=bool)
+            self._last_u = np.zeros((n, len(self.cameras)))
         front = self.cameras[0]
         # A rear camera mounted as the front one turned by pi sees what the front camera
         # would see from the same spot with the heading turned by pi: one call for both
@@ -172,6 +193,7 @@ class GeometricCameras:
             if rng is None:
                 raise ConfigError("GeometricCameras.set_field: camera noise needs rng=numpy.random.Generator")
             self._noise.seed(i, rng)
+            self._last_miss[i] = self._last_wild[i] = False
         seg = self._prepared(field)
         _, r, k, _ = seg.start.shape
         if self._row_start is None or r > self._row_start.shape[1] or k > self._row_start.shape[2]:
@@ -252,13 +274,26 @@ class GeometricCameras:
         # A standard normal below the quantile of p is an event of probability p.
         visible = detected
         detected = visible & (e[:, :c] >= self._dropout_z)
-        centre_u = np.where(detected, centre_u + noise.offset_std * e[:, c:2 * c], np.nan)
+        core = noise.offset_std * e[:, c:2 * c]
+        centre_u = np.where(detected, centre_u + core, np.nan)
+        wild = np.zeros_like(detected)
         if noise.gross:
             event = e[:, 2 * c:3 * c]
             wild = np.where(visible, detected & (event < self._outlier_z), event < self._false_z)
             if wild.any():
                 detected = detected | wild
-                centre_u = np.where(wild, det.crop_width * _normal_cdf(e[:, 3 * c:]), centre_u)
+                centre_u = np.where(wild, det.crop_width * _normal_cdf(e[:, 3 * c:4 * c]), centre_u)
+        if noise.persistence > 0.0:
+            rows = slice(None) if idx is None else idx
+            repeat = e[:, -c:] < self._repeat_z
+            miss, held = repeat & self._last_miss[rows], repeat & self._last_wild[rows]
+            detected = (detected & ~miss) | held
+            centre_u = np.where(held, np.clip(self._last_u[rows] + core, 0.0, det.crop_width),
+                                np.where(miss, np.nan, centre_u))
+            wild = (wild & ~miss) | held
+            self._last_miss[rows] = visible & ~detected
+            self._last_wild[rows] = wild
+            self._last_u[rows] = np.where(wild, centre_u, 0.0)
         error = np.where(detected, np.minimum(np.abs(centre_u - det.centre_u), det.default_error), det.default_error)
         return error, detected, centre_u
 

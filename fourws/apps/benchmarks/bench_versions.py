@@ -1,7 +1,7 @@
-"""What a CropRowNav-v1 (and -v2) step costs against a CropRowNav-v0 step (target: at most 1.5x).
+"""What a CropRowNav-v1 (-v2, -v3) step costs against a CropRowNav-v0 step (target: at most 1.5x).
 
 CPU time of this process per step (``time.process_time``), single env and native vector
-env, v0, v1 and v2 measured alternately in the same process so that machine load drifts
+env, v0, v1, v2 and v3 measured alternately in the same process so that machine load drifts
 hit them alike; the ratios are the figures. Actions come from the PD follower, so the
 steps include the resets real episodes cause (v1 ends more episodes early, on crop
 contact, and so resets more often).
@@ -16,7 +16,7 @@ from fourws.envs.spec import get_spec
 from fourws.rl.controllers import WaypointPD
 
 V0 = "fourws/CropRowNav-v0"
-NEWER = ("fourws/CropRowNav-v1", "fourws/CropRowNav-v2")
+NEWER = ("fourws/CropRowNav-v1", "fourws/CropRowNav-v2", "fourws/CropRowNav-v3")
 
 
 def _cost(env_id: str, n: int, steps: int) -> float:

@@ -36,6 +36,10 @@ fourws/CropRowNav-v1: &ppo_v1
 fourws/CropRowNav-v2:
   <<: *ppo_v1
 
+# So does CropRowNav-v3.
+fourws/CropRowNav-v3:
+  <<: *ppo_v1
+
 fourws/RowTracking-v0:
   <<: *ppo
   n_timesteps: 150000
