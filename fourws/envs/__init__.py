@@ -2,8 +2,8 @@
 
 Each environment is described once, by its :class:`fourws.envs.spec.EnvSpec` in
 :data:`fourws.envs.spec.SPECS`: ``fourws/CropRowNav-v0`` (the paper's multi-row
-navigation, :mod:`fourws.envs.nav`) with its field-condition versions ``-v1`` and
-``-v2``, and ``fourws/RowTracking-v0`` (the paper's single curved row,
+navigation, :mod:`fourws.envs.nav`) with its field-condition versions ``-v1``,
+``-v2`` and ``-v3``, and ``fourws/RowTracking-v0`` (the paper's single curved row,
 :mod:`fourws.envs.row_tracking`) with ``-v1``, each with a single and a native vector
 entry point (docs/environments.md, version history).
 

@@ -37,9 +37,8 @@ from fourws.sim.planning import LaneGrid, Route, advance_waypoints, manhattan_di
 from fourws.sim.robot import wheel_contact_points
 from fourws.sim.world import World
 
-__all__ = ["CropRowNavEnv", "CropRowNavV1Env", "CropRowNavV1VectorEnv", "CropRowNavV2Env", "CropRowNavV2VectorEnv", "CropRowNavV3Env",
-           "CropRowNavV3VectorEnv",
-           "CropRowNavVectorEnv", "Episode", "NavTask", "NavV1Task", "NavV2Task", "NavV3Task", "max_wheel_speed", "sample_episode",
+__all__ = ["CropRowNavEnv", "CropRowNavV1Env", "CropRowNavV1VectorEnv", "CropRowNavV2Env", "CropRowNavV2VectorEnv",
+           "CropRowNavV3Env", "CropRowNavV3VectorEnv", "CropRowNavVectorEnv", "Episode", "NavTask", "NavV1Task", "NavV2Task", "NavV3Task", "max_wheel_speed", "sample_episode",
            "steering_rule"]
 
 #: Observations are positions divided by this (m) and clipped to [-1, 1].

@@ -293,7 +293,7 @@ class GeometricCameras:
             wild = (wild & ~miss) | held
             self._last_miss[rows] = visible & ~detected
             self._last_wild[rows] = wild
-            self._last_u[rows] = np.where(wild, centre_u, 0.0)
+            self._last_u[rows] = centre_u  # read only where _last_wild
         error = np.where(detected, np.minimum(np.abs(centre_u - det.centre_u), det.default_error), det.default_error)
         return error, detected, centre_u
 
